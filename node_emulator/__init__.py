@@ -1,0 +1,1 @@
+"""umarm: node_emulator."""

@@ -1,0 +1,61 @@
+"""The ``umarm`` console command: one entry point, one module per subcommand.
+
+Each subcommand lives in its own module under ``tools/`` exposing ``add_arguments(parser)`` and
+``run(args) -> int``. The registry below holds only names and one-line help texts, so ``umarm --help``
+stays fast and a subcommand's heavy imports (MuJoCo, rerun) load only when it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from host.errors import UmarmError
+
+# name -> (module, one-line help). Add a line here when a subcommand lands.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("tools.cmd_demo", "run the main job: the model demo (posture and tip-compliance ellipsoid PNG)"),
+    "compliance": ("tools.cmd_compliance", "tip compliance, stiffness and compliance Jacobian at a state"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="umarm",
+        description="umarm: firmware-emulation and HIL test bench for the 12-axis rigid-soft pneumatic arm.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_module, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if not argv or argv[0] in ("-h", "--help"):
+        parser.print_help()
+        return 0 if argv else 2
+    name = argv[0]
+    if name not in COMMANDS:
+        parser.print_usage(sys.stderr)
+        print(f"umarm: error: unknown command {name!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
+    module_name, help_text = COMMANDS[name]
+    module = importlib.import_module(module_name)
+    sub = argparse.ArgumentParser(prog=f"umarm {name}", description=help_text)
+    module.add_arguments(sub)
+    args = sub.parse_args(argv[1:])
+    try:
+        return int(module.run(args) or 0)
+    except UmarmError as exc:
+        print(f"umarm {name}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"umarm {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
