@@ -1,0 +1,239 @@
+"""The umarm CAN protocol at run time: load ``dbc/umarm.dbc`` once, then encode and decode through it.
+
+Everything that touches a frame goes through here, so the rule "no hand-packed bytes" holds by
+construction: signals are packed and unpacked only by cantools from the DBC, and this module adds
+only the end-to-end protection (alive counter + CRC-8, see :mod:`dbc.e2e`) and the receive-side checks
+(:mod:`dbc.receiver`).
+
+Usage::
+
+    proto = load_protocol()                      # packaged dbc/umarm.dbc, validated
+    sync = proto.sender("HOST_SYNC")             # one sender per message: it owns the alive counter
+    bus.send(sync.encode({"cycle": n, "host_time_us": t}))
+    targets = proto.targets_sender()
+    for frame in proto.encode_targets(targets, pressures_kpa):   # 24 values -> 5 frames
+        bus.send(frame)
+    rx = proto.receiver()                        # or accept=[...] for a node's acceptance filter
+    frame = rx.receive(msg)                      # DecodedFrame, or None when dropped (and counted)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from functools import lru_cache
+from pathlib import Path
+
+import can
+import cantools
+import numpy as np
+
+from dbc import e2e
+from dbc.names import N_NODES, N_TARGET_FRAMES, TARGET_SIGNALS, TARGETS_PER_FRAME, split_name, targets_name
+from dbc.receiver import REASONS, DecodedFrame, Receiver
+from dbc.schema import validate
+from host.errors import ConfigError, UmarmError
+
+DEFAULT_DBC = Path(__file__).resolve().with_name("umarm.dbc")
+
+__all__ = [
+    "DEFAULT_DBC", "REASONS", "DecodedFrame", "Protocol", "ProtocolError", "Receiver", "Sender",
+    "TargetsSender", "load_dbc", "load_protocol",
+]
+
+
+class ProtocolError(UmarmError, ValueError):
+    """A value the code asked to send cannot be represented by the DBC (unknown message, out of range)."""
+
+
+class Sender:
+    """Encodes one message: fills ``alive`` (+1 mod 16 per frame) and ``crc``; returns a can.Message.
+
+    Keep one Sender per message per transmitting node for the life of the process: the receiver drops
+    a frame whose counter repeats or skips, so a fresh Sender per frame would look like a replay.
+    """
+
+    __slots__ = ("_msg", "_prefix", "alive", "dlc", "frame_id", "name")
+
+    def __init__(self, message: cantools.database.can.Message, alive: int = 0) -> None:
+        self._msg = message
+        self.name: str = message.name
+        self.frame_id: int = message.frame_id
+        self.dlc: int = message.length
+        self._prefix = e2e.id_prefix_state(message.frame_id)
+        self.alive: int = alive % e2e.ALIVE_MODULO
+
+    def encode(self, signals: Mapping[str, float | int], timestamp: float = 0.0) -> can.Message:
+        """Encode the payload signals (all of them except alive and crc); range-checked by cantools."""
+        values = dict(signals)
+        values["alive"] = self.alive
+        values["crc"] = 0
+        try:
+            data0 = self._msg.encode(values, strict=True)
+        except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as exc:
+            raise ProtocolError(f"cannot encode {self.name} from {dict(signals)!r}: {exc}") from None
+        return self._finish(values, data0, timestamp)
+
+    def _encode_trusted(self, values: dict[str, float | int], timestamp: float) -> can.Message:
+        """Per-cycle path for values already clipped to the signal ranges (skips cantools' strict check)."""
+        values["alive"] = self.alive
+        values["crc"] = 0
+        return self._finish(values, self._msg.encode(values, strict=False), timestamp)
+
+    def _finish(self, values: dict[str, float | int], data0: bytes, timestamp: float) -> can.Message:
+        # cantools packs the frame a second time with the CRC in place: no byte is ever set by hand.
+        values["crc"] = e2e.crc8_update(self._prefix, data0) ^ e2e.CRC_XOR_OUT
+        data = self._msg.encode(values, strict=False)
+        self.alive = (self.alive + 1) % e2e.ALIVE_MODULO
+        return can.Message(arbitration_id=self.frame_id, is_extended_id=False, data=data, dlc=self.dlc,
+                           timestamp=timestamp)
+
+
+class TargetsSender:
+    """The five HOST_TARGETS_k senders; turns 24 pressures (kPa) into 5 frames, muscle i in frame i//5+1."""
+
+    __slots__ = ("_hi", "_lo", "_slots", "senders")
+
+    def __init__(self, senders: list[Sender], lo: float, hi: float) -> None:
+        self.senders = senders
+        self._lo, self._hi = lo, hi
+        self._slots = [
+            [(sig, TARGETS_PER_FRAME * k + j) for j, sig in enumerate(TARGET_SIGNALS)]
+            for k in range(N_TARGET_FRAMES)
+        ]
+
+    def encode(self, pressures_kpa: Iterable[float], timestamp: float = 0.0) -> list[can.Message]:
+        """Clip to the representable 0..511.5 kPa (nodes clamp to their own limits) and encode 5 frames.
+
+        NaN or a wrong length is a host bug, not something to clip: it raises ProtocolError.
+        """
+        p = np.asarray(pressures_kpa, dtype=float)
+        if p.shape != (N_NODES,):
+            raise ProtocolError(f"HOST_TARGETS needs {N_NODES} pressures, got shape {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ProtocolError(f"HOST_TARGETS pressures must be finite, got {p.tolist()}")
+        p = np.append(np.clip(p, self._lo, self._hi), 0.0).tolist()  # the extra 0 fills the unused slot
+        out = []
+        for sender, slots in zip(self.senders, self._slots, strict=True):
+            values = {sig: p[i] for sig, i in slots}
+            out.append(sender._encode_trusted(values, timestamp))
+        return out
+
+
+class Protocol:
+    """A validated DBC plus what the per-frame path needs precomputed (message objects, CRC positions)."""
+
+    def __init__(self, db: cantools.database.can.Database, path: Path) -> None:
+        self.db = db
+        self.path = path
+        self._by_name = {m.name: m for m in db.messages}
+        self._by_id = {m.frame_id: m for m in db.messages}
+        self.crc_index: dict[str, int] = {m.name: _crc_byte_index(m, path) for m in db.messages}
+        attrs = db.dbc.attributes if db.dbc is not None else {}
+        self.bitrate = int(attrs["Baudrate"].value) if "Baudrate" in attrs else 1_000_000
+        self.control_rate_hz = (
+            float(attrs["UmarmControlRateHz"].value) if "UmarmControlRateHz" in attrs else 150.0
+        )
+
+    @property
+    def messages(self) -> list[cantools.database.can.Message]:
+        return list(self.db.messages)
+
+    def message(self, name_or_id: str | int) -> cantools.database.can.Message:
+        """The cantools message by name or frame ID (ProtocolError when the DBC has none)."""
+        table = self._by_name if isinstance(name_or_id, str) else self._by_id
+        try:
+            return table[name_or_id]
+        except KeyError:
+            shown = name_or_id if isinstance(name_or_id, str) else f"0x{name_or_id:03X}"
+            raise ProtocolError(f"{self.path}: no message {shown}") from None
+
+    def sender(self, name: str, alive: int = 0) -> Sender:
+        """A Sender for message ``name`` whose first frame carries counter ``alive``."""
+        return Sender(self.message(name), alive)
+
+    def targets_sender(self) -> TargetsSender:
+        senders = [self.sender(targets_name(k)) for k in range(1, N_TARGET_FRAMES + 1)]
+        sig = senders[0]._msg.get_signal_by_name(TARGET_SIGNALS[0])
+        lo = 0.0 if sig.minimum is None else float(sig.minimum)
+        hi = float(sig.maximum) if sig.maximum is not None else ((1 << sig.length) - 1) * float(sig.scale)
+        return TargetsSender(senders, lo, hi)
+
+    def encode_targets(self, tx: TargetsSender, pressures_kpa: Iterable[float],
+                       timestamp: float = 0.0) -> list[can.Message]:
+        """The 5 HOST_TARGETS frames for 24 gauge pressures in kPa (see TargetsSender.encode)."""
+        return tx.encode(pressures_kpa, timestamp)
+
+    def receiver(self, accept: Iterable[str | int] | None = None, max_delta: int = 1) -> Receiver:
+        """A checking receiver (see dbc.receiver); ``accept`` = names or IDs (a node's acceptance
+        filter), None = every frame; ``max_delta`` = largest alive step still taken as fresh."""
+        return Receiver(self, accept=accept, max_delta=max_delta)
+
+    def min_interval_s(self, name: str) -> float | None:
+        """Minimum spacing (s) an event message's sender must keep (GenMsgDelayTime); None if periodic.
+
+        The bus budget assumes it, so senders should read it from here rather than hard-code it.
+        """
+        attrs = self.message(name).dbc.attributes
+        gap = attrs["GenMsgDelayTime"].value if "GenMsgDelayTime" in attrs else 0
+        return float(gap) / 1000.0 if gap else None
+
+    def period_s(self, name: str) -> float | None:
+        """Nominal period (s) of a periodic message (GenMsgCycleTime); None for event messages."""
+        cycle = self.message(name).cycle_time
+        return float(cycle) / 1000.0 if cycle else None
+
+    def kind_and_index(self, name: str) -> tuple[str, int | None]:
+        """``NODE_STATUS_07`` -> (``NODE_STATUS``, 7); see dbc.names.split_name."""
+        return split_name(name)
+
+
+def _crc_byte_index(message: cantools.database.can.Message, path: Path) -> int:
+    """Which payload byte ``crc`` fills, found by letting cantools encode crc = 0xFF and the rest raw 0."""
+    raw = {s.name: 0 for s in message.signals}
+    raw["crc"] = 0xFF
+    try:
+        data = message.encode(raw, scaling=False, strict=False)
+    except Exception as exc:  # a DBC cantools cannot encode at all is a config problem
+        raise ConfigError(f"{path}: message {message.name} cannot be encoded: {exc}") from None
+    full = [i for i, b in enumerate(data) if b == 0xFF]
+    if len(full) != 1 or sum(1 for b in data if b) != 1:
+        raise ConfigError(f"{path}: signal {message.name}.crc must fill exactly one whole payload byte "
+                          f"(8 bit, byte-aligned); cantools packs it as {data.hex()}")
+    return full[0]
+
+
+def load_dbc(path: str | Path | None = None) -> cantools.database.can.Database:
+    """Parse a DBC with cantools without checking it against what umarm needs (tools analysing
+    alternative layouts use this); ConfigError naming the file when it cannot be read or parsed."""
+    p = Path(path) if path is not None else DEFAULT_DBC
+    if not p.exists():
+        raise ConfigError(f"{p}: cannot read DBC file: no such file")
+    if not p.is_file():
+        raise ConfigError(f"{p}: expected a DBC file, found a directory or special file")
+    try:
+        return cantools.database.load_file(str(p), database_format="dbc", strict=True)
+    except Exception as exc:  # cantools raises several parser error types; all mean a bad file
+        raise ConfigError(f"{p}: not a valid DBC file: {exc}") from None
+
+
+@lru_cache(maxsize=8)
+def _load_cached(path: str, mtime_ns: int, size: int) -> Protocol:
+    db = load_dbc(path)
+    validate(db, path)
+    return Protocol(db, Path(path))
+
+
+def load_protocol(path: str | Path | None = None) -> Protocol:
+    """Load and validate a DBC (default: the packaged dbc/umarm.dbc).
+
+    Cached per file version, so 24 node emulators in one process share one parsed database; Protocol
+    holds no per-frame state (Senders and Receivers do), so sharing it is safe.
+    """
+    p = Path(path) if path is not None else DEFAULT_DBC
+    try:
+        st = p.resolve().stat()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read DBC file: {exc.strerror or exc}") from None
+    if not p.is_file():
+        raise ConfigError(f"{p}: expected a DBC file, found a directory or special file")
+    return _load_cached(str(p.resolve()), st.st_mtime_ns, st.st_size)

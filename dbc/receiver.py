@@ -1,0 +1,197 @@
+"""Receive-side checks: every frame is accepted, filtered, or rejected for exactly one counted reason.
+
+Checks run in this order and the first failure names the reason (so the per-reason counts add up to
+the number of rejected frames):
+
+``frame_type``
+    error, remote, CAN FD or (when no acceptance filter is set) extended-ID frames: the protocol has none.
+``unknown_id``
+    an 11-bit ID the DBC does not define (only without an acceptance filter; with one, the frame is
+    *filtered*, as the CAN controller's hardware filter would never deliver it).
+``dlc``
+    payload length differs from the DBC's DLC.
+``crc``
+    CRC-8 over ID and payload (crc byte zeroed) differs from the ``crc`` signal.
+``counter_repeat`` / ``counter_skip``
+    the alive counter policy, per message (frame ID):
+
+    - the first CRC-valid frame after start (or after :meth:`Receiver.forget`) sets the reference;
+    - delta = (alive - reference) mod 16; 1..max_delta is fresh (``max_delta`` = 1 by default: any
+      skip is an error, as the issue asks); 0 is a repeat; anything else is a skip;
+    - a repeat is dropped and leaves the reference unchanged;
+    - a skip is dropped *and resynchronises* the reference to the received counter, so one lost frame
+      costs exactly one extra dropped frame instead of blocking the stream until the counter wraps;
+    - frames failing the CRC never touch the reference (their counter cannot be trusted); frames
+      that pass the CRC but are out of range do advance it (the sender did count them).
+``out_of_range``
+    a decoded value outside the signal's [min, max] or, for enumerations, not in its value table.
+
+A frame that passes returns a :class:`DecodedFrame` with physical values (enums as plain ints).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, NamedTuple
+
+import can
+
+from dbc import e2e
+from dbc.names import split_name
+
+if TYPE_CHECKING:
+    from dbc.protocol import Protocol
+
+REASONS: tuple[str, ...] = (
+    "frame_type", "unknown_id", "dlc", "crc", "counter_repeat", "counter_skip", "out_of_range",
+)
+
+
+class DecodedFrame(NamedTuple):
+    """An accepted frame: ``node`` is nn for NODE_* messages, ``index`` is k for HOST_TARGETS_k."""
+
+    name: str
+    frame_id: int
+    kind: str
+    node: int | None
+    index: int | None
+    signals: dict[str, float | int]
+    timestamp: float
+
+
+class _Entry:
+    """Everything the per-frame path needs about one message, looked up once per receiver."""
+
+    __slots__ = ("checks", "crc_index", "decode", "dlc", "frame_id", "index", "kind", "name", "node",
+                 "prefix")
+
+    def __init__(self, proto: Protocol, name: str) -> None:
+        msg = proto.message(name)
+        self.name, self.frame_id, self.dlc = name, msg.frame_id, msg.length
+        self.kind, num = split_name(name)
+        self.node = num if self.kind.startswith("NODE_") else None
+        self.index = num if self.kind == "HOST_TARGETS" else None
+        self.prefix = e2e.id_prefix_state(msg.frame_id)
+        self.crc_index = proto.crc_index[name]
+        self.decode = msg.decode
+        checks = []
+        for s in msg.signals:
+            scale = float(s.scale)
+            raw_lo = -(1 << (s.length - 1)) if s.is_signed else 0
+            raw_hi = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+            full_lo, full_hi = sorted((raw_lo * scale + s.offset, raw_hi * scale + s.offset))
+            half = abs(scale) / 2  # tolerance: physical values are raw*scale+offset in floating point
+            lo = -float("inf") if s.minimum is None else float(s.minimum) - half
+            hi = float("inf") if s.maximum is None else float(s.maximum) + half
+            allowed = frozenset(int(v) for v in s.choices) if s.choices else None
+            if lo > full_lo or hi < full_hi or allowed is not None:
+                checks.append((s.name, lo, hi, allowed))
+        self.checks = tuple(checks)
+
+
+class Receiver:
+    """Checks and decodes received frames for one consumer (the host, or one node), counting drops."""
+
+    def __init__(
+        self, proto: Protocol, accept: Iterable[str | int] | None = None, max_delta: int = 1
+    ) -> None:
+        if not 1 <= max_delta <= 14:
+            raise ValueError(f"max_delta must be 1..14, got {max_delta}")
+        self.proto = proto
+        self.max_delta = max_delta
+        entries = [_Entry(proto, m.name) for m in proto.messages]
+        self._table: dict[int, _Entry] = {e.frame_id: e for e in entries}
+        if accept is None:
+            self._accept: frozenset[int] | None = None
+        else:
+            self._accept = frozenset(proto.message(a).frame_id for a in accept)
+        self._last: dict[int, int] = {}
+        self._rejected: dict[tuple[str, str], int] = {}
+        self._n_rejected = 0
+        self.received = 0
+        self.accepted = 0
+        self.filtered = 0
+
+    # -- counters -------------------------------------------------------------------------------
+    @property
+    def rejected(self) -> dict[tuple[str, str], int]:
+        """(message name, or '0x123' for an unknown ID, reason) -> count."""
+        return dict(self._rejected)
+
+    @property
+    def rejected_total(self) -> int:
+        """All rejected frames (kept as a running count: callers poll it every cycle)."""
+        return self._n_rejected
+
+    def rejected_by_reason(self) -> dict[str, int]:
+        out = dict.fromkeys(REASONS, 0)
+        for (_name, reason), n in self._rejected.items():
+            out[reason] += n
+        return out
+
+    def rejected_by_message(self, name: str) -> dict[str, int]:
+        return {reason: n for (msg, reason), n in self._rejected.items() if msg == name}
+
+    def forget(self, name: str | None = None) -> None:
+        """Drop the counter reference (all messages, or one), e.g. after commanding a node RESET."""
+        if name is None:
+            self._last.clear()
+        else:
+            self._last.pop(self.proto.message(name).frame_id, None)
+
+    def _reject(self, name: str, reason: str) -> None:
+        key = (name, reason)
+        self._rejected[key] = self._rejected.get(key, 0) + 1
+        self._n_rejected += 1
+
+    # -- the per-frame path -------------------------------------------------------------------------
+    def receive(self, msg: can.Message) -> DecodedFrame | None:
+        """Check and decode one frame; None when it was filtered or rejected (and counted)."""
+        self.received += 1
+        fid = msg.arbitration_id
+        if msg.is_error_frame:
+            self._reject(f"0x{fid:03X}", "frame_type")
+            return None
+        accept = self._accept
+        if accept is not None and (msg.is_extended_id or fid not in accept):
+            self.filtered += 1
+            return None
+        entry = None if msg.is_extended_id else self._table.get(fid)
+        if entry is None:
+            if msg.is_extended_id:
+                self._reject(f"0x{fid:08X}x", "frame_type")
+            else:
+                self._reject(f"0x{fid:03X}", "unknown_id")
+            return None
+        if msg.is_remote_frame or msg.is_fd:
+            self._reject(entry.name, "frame_type")
+            return None
+        data = msg.data
+        if len(data) != entry.dlc or msg.dlc != entry.dlc:
+            self._reject(entry.name, "dlc")
+            return None
+        data = bytes(data)
+        signals = entry.decode(data, decode_choices=False)
+        zeroed = bytearray(data)
+        zeroed[entry.crc_index] = 0
+        if e2e.crc8_update(entry.prefix, zeroed) ^ e2e.CRC_XOR_OUT != signals["crc"]:
+            self._reject(entry.name, "crc")
+            return None
+        alive = signals["alive"]
+        last = self._last.get(fid)
+        self._last[fid] = alive
+        if last is not None:
+            delta = (alive - last) % e2e.ALIVE_MODULO
+            if delta == 0:
+                self._reject(entry.name, "counter_repeat")
+                return None
+            if delta > self.max_delta:
+                self._reject(entry.name, "counter_skip")
+                return None
+        for name, lo, hi, allowed in entry.checks:
+            v = signals[name]
+            if v < lo or v > hi or (allowed is not None and v not in allowed):
+                self._reject(entry.name, "out_of_range")
+                return None
+        self.accepted += 1
+        return DecodedFrame(entry.name, fid, entry.kind, entry.node, entry.index, signals, msg.timestamp)
