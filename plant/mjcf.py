@@ -1,0 +1,109 @@
+"""MJCF text generated from the arm model (the same object and morphology file the host uses).
+
+Why generate instead of keeping an XML file: geometry must exist once (the morphology TOML). Nothing is
+re-derived here: body placements come from the model's home link frames (``arm.chain.home_frames``),
+hinge axes from its q = 0 screw axes (``arm.chain.axis0``/``pivot0``), and masses, CoMs, inertias,
+limits, damping, friction and armature from the morphology's fields.
+
+Frame mapping. Body k's fixed placement is inv(F_{k-1}) F_k of the model's home frames, so at q = 0 the
+MuJoCo link frames are the model's. Each hinge is given by the model's world axis and pivot at q = 0,
+expressed in the body that carries it; MuJoCo then rotates the second hinge of a body by the first,
+exactly as the product of exponentials does (axis 1 of a U-joint rides on axis 0). The FK test checks
+frames, CoMs and the tip against the model at random q.
+Link 0 is welded to the world (no joints); links 1..6 carry U-joints 0..5.
+
+Collisions are off (contype = conaffinity = 0): the arm hangs free, and the plant's speed matters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from host.model import ArmModel, Link
+
+
+def _vec(v: np.ndarray) -> str:
+    return " ".join(f"{float(x):.17g}" for x in np.ravel(v))
+
+
+def rotation_to_quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, robust near 180 deg)."""
+    R = np.asarray(R, dtype=float)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = np.empty(4)
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    return q / np.linalg.norm(q)
+
+
+def _inertial(link: Link) -> str:
+    inertia = np.asarray(link.inertia_kg_m2, dtype=float)
+    full = inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    return f'<inertial pos="{_vec(link.com_m)}" mass="{link.mass_kg:.17g}" fullinertia="{_vec(full)}"/>'
+
+
+def joint_name(axis: int) -> str:
+    """Name of the hinge for q[axis]: ``u{j}_a{a}`` with axis = 2 j + a."""
+    return f"u{axis // 2}_a{axis % 2}"
+
+
+def link_name(k: int) -> str:
+    return f"link{k}"
+
+
+TIP_SITE = "tip"
+
+
+def build_mjcf(arm: ArmModel, timestep_s: float = 0.002, integrator: str = "implicitfast") -> str:
+    """The complete MJCF document for one arm."""
+    morph = arm.morph
+    F = arm.chain.home_frames
+    axis0, pivot0 = arm.chain.axis0, arm.chain.pivot0
+    damping, friction, armature = morph.joint_damping, morph.joint_friction, morph.joint_armature
+    qmin, qmax = morph.q_min, morph.q_max
+    lines = [
+        f'<mujoco model="{morph.name}">',
+        '  <compiler angle="radian" autolimits="true"/>',
+        f'  <option timestep="{timestep_s:.17g}" integrator="{integrator}" '
+        f'gravity="{_vec(morph.gravity_m_s2)}">',
+        '    <flag contact="disable"/>',
+        "  </option>",
+        "  <worldbody>",
+    ]
+    indent = "    "
+    closers = []
+    for k, link in enumerate(morph.links):
+        rel = F[0] if k == 0 else np.linalg.inv(F[k - 1]) @ F[k]
+        lines.append(f'{indent}<body name="{link_name(k)}" pos="{_vec(rel[:3, 3])}" '
+                     f'quat="{_vec(rotation_to_quat(rel[:3, :3]))}">')
+        lines.append(f"{indent}  {_inertial(link)}")
+        if k > 0:
+            Rk, ok = F[k][:3, :3], F[k][:3, 3]
+            for a in (0, 1):
+                i = 2 * (k - 1) + a
+                lines.append(
+                    f'{indent}  <joint name="{joint_name(i)}" type="hinge" '
+                    f'pos="{_vec(Rk.T @ (pivot0[i] - ok))}" '
+                    f'axis="{_vec(Rk.T @ axis0[i])}" range="{qmin[i]:.17g} {qmax[i]:.17g}" '
+                    f'damping="{damping[i]:.17g}" frictionloss="{friction[i]:.17g}" '
+                    f'armature="{armature[i]:.17g}"/>')
+        lines.append(
+            f'{indent}  <geom type="capsule" fromto="0 0 0 0 0 {-link.length_m:.17g}" '
+            f'size="{link.radius_m:.17g}" contype="0" conaffinity="0" mass="0" rgba="0.6 0.6 0.7 1"/>')
+        if k == len(morph.links) - 1:
+            tip_local = F[k][:3, :3].T @ (arm.chain.tip0 - F[k][:3, 3])
+            lines.append(f'{indent}  <site name="{TIP_SITE}" pos="{_vec(tip_local)}" size="0.01"/>')
+        closers.append(f"{indent}</body>")
+        indent += "  "
+    lines += reversed(closers)
+    lines += ["  </worldbody>", "</mujoco>"]
+    return "\n".join(lines) + "\n"

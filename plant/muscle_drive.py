@@ -1,0 +1,57 @@
+"""Muscle tensions to joint torques, using the host model's own routing and McKibben law.
+
+Documented choice: generalized forces, not MuJoCo tendons. Each step the plant evaluates the model's
+routing L(q) and dL/dq (``host.model.routing.Routing``), the McKibben tension F(L, p)
+(``host.model.mckibben.tension``) and applies
+
+    tau = -(dL/dq)^T F        (MuJoCo ``qfrc_applied``)
+
+which is exactly tau = -dU_act/dq with U_act = -sum p V(L(q)) at the current pressures, the model's
+torque. MuJoCo fixed tendons are linear in q and could not express the routing's cross-axis term;
+spatial tendons would be a second geometry. Because the routing of U-joint j depends only on q_j and
+the Jacobian is assembled block by block, muscles of one U-joint never act on another.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from host.model.mckibben import tension, volume
+from host.model.morphology import N_MUSCLES, N_UJOINTS, Morphology
+from host.model.routing import Routing
+
+
+class MuscleDrive:
+    """Per-step evaluation of the 24 muscles (lengths, volumes, tensions, joint torques)."""
+
+    def __init__(self, morph: Morphology) -> None:
+        self.routing = Routing(morph)
+        self.B = morph.fiber_length_m
+        self.N = morph.fiber_turns
+        self._B6 = self.B.reshape(N_UJOINTS, 4)
+        self._N6 = self.N.reshape(N_UJOINTS, 4)
+
+    def lengths(self, q: np.ndarray) -> np.ndarray:
+        """Muscle lengths (24,) in the global muscle order 4 j + 2 a + s."""
+        return self.routing.lengths(q).reshape(N_MUSCLES)
+
+    def volumes(self, q: np.ndarray) -> np.ndarray:
+        """Chamber volumes V(L(q)) (24,) in m^3."""
+        return volume(self.lengths(q), self.B, self.N)
+
+    def geometry(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(L (6, 4), dL/dq_j (6, 4, 2), V (24,)) at q: one routing evaluation serves torques and volumes."""
+        L, dL, _ = self.routing.derivatives(q)
+        return L, dL, volume(L, self._B6, self._N6).reshape(N_MUSCLES)
+
+    def torques_from(self, L: np.ndarray, dL: np.ndarray,
+                     gauge_pa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Generalized joint torques (12,) and muscle tensions (24,) from a geometry() evaluation."""
+        F = tension(L, gauge_pa.reshape(N_UJOINTS, 4), self._B6, self._N6)
+        tau = -(dL * F[:, :, None]).sum(axis=1)
+        return tau.reshape(2 * N_UJOINTS), F.reshape(N_MUSCLES)
+
+    def torques(self, q: np.ndarray, gauge_pa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Generalized joint torques (12,) and muscle tensions (24,) at q and the chamber pressures."""
+        L, dL, _ = self.routing.derivatives(q)
+        return self.torques_from(L, dL, gauge_pa)
