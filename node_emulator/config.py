@@ -1,0 +1,309 @@
+"""Node-emulator parameters: typed, unit-carrying dataclasses loaded from one TOML file.
+
+Every number the firmware emulation and the valve/sensor physics use lives in ``node_params.toml``
+(or a file the user passes), so a bench run can be reproduced from the file alone and no literal is
+scattered in code. Loading validates every field and raises :class:`host.errors.ConfigError` naming
+the file, the field, the value and what was expected.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from host.errors import ConfigError
+
+DEFAULT_PATH = Path(__file__).with_name("node_params.toml")
+
+
+@dataclass(frozen=True)
+class SupplyParams:
+    pressure_kpa: float = 600.0
+    atmosphere_kpa_abs: float = 101.325
+    temperature_k: float = 293.15
+
+
+@dataclass(frozen=True)
+class ClockParams:
+    regulator_hz: float = 1000.0
+    drift_ppm_sigma: float = 50.0
+    seed: int = 11
+
+
+@dataclass(frozen=True)
+class BootParams:
+    duration_s: float = 0.05
+
+
+@dataclass(frozen=True)
+class HeartbeatParams:
+    period_s: float = 0.1
+
+
+@dataclass(frozen=True)
+class WatchdogParams:
+    hold_after_s: float = 0.05
+    safe_after_s: float = 0.5
+    safe_pressure_kpa: float = 0.0
+
+
+@dataclass(frozen=True)
+class LimitParams:
+    min_kpa: float = 0.0
+    max_kpa: float = 400.0
+    overpressure_kpa: float = 450.0
+    overpressure_after_s: float = 0.02
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    sensor_fault_after_s: float = 0.003
+    supply_low_after_s: float = 0.5
+    supply_low_error_kpa: float = 10.0
+    valve_mismatch: float = 0.3
+    valve_fault_after_s: float = 0.02
+    e2e_clear_after_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    full_scale_kpa: float = 1000.0
+    adc_bits: int = 12
+    noise_kpa: float = 0.15
+    offset_sigma_kpa: float = 0.2
+    rail_low_fraction: float = 0.05
+    rail_high_fraction: float = 0.95
+    seed: int = 23
+
+
+@dataclass(frozen=True)
+class ChamberParams:
+    arm: str = "baseline"
+    default_volume_ml: float = 100.0
+
+
+@dataclass(frozen=True)
+class VariantParams:
+    """Valve hardware and regulator gains of one node variant (standard or high-flow)."""
+
+    fill_conductance_l_s_bar: float
+    exhaust_conductance_l_s_bar: float
+    critical_ratio: float
+    valve_time_constant_s: float
+    kp_per_kpa: float
+    ki_per_kpa_s: float
+    kd_s_per_kpa: float
+    derivative_filter_s: float
+    integral_limit: float
+    max_gain_boost: float
+
+
+@dataclass(frozen=True)
+class NodesParams:
+    count: int = 24
+    high_flow: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """The whole bank's parameters; ``variant_of(nn)`` gives a node's valve/regulator variant."""
+
+    supply: SupplyParams
+    clock: ClockParams
+    boot: BootParams
+    heartbeat: HeartbeatParams
+    watchdog: WatchdogParams
+    limits: LimitParams
+    faults: FaultParams
+    sensor: SensorParams
+    chamber: ChamberParams
+    standard: VariantParams
+    high_flow: VariantParams
+    nodes: NodesParams
+    source: str = field(default="<defaults>", compare=False)
+
+    def is_high_flow(self, nn: int) -> bool:
+        return nn in self.nodes.high_flow
+
+    def variant_of(self, nn: int) -> VariantParams:
+        return self.high_flow if self.is_high_flow(nn) else self.standard
+
+    def with_overrides(self, **sections: dict[str, Any]) -> NodeConfig:
+        """A copy with some fields replaced, e.g. ``with_overrides(watchdog={"hold_after_s": 0.1})``.
+
+        Goes through the same validation as a file, so tests and scenarios cannot build a config
+        that a file could not express.
+        """
+        raw = _to_raw(self)
+        for name, values in sections.items():
+            if name not in raw:
+                raise ConfigError(f"{self.source}: unknown section [{name}] in override")
+            raw[name] = {**raw[name], **values}
+        return _from_raw(raw, self.source + " (overridden)")
+
+
+_SECTIONS: dict[str, type] = {
+    "supply": SupplyParams,
+    "clock": ClockParams,
+    "boot": BootParams,
+    "heartbeat": HeartbeatParams,
+    "watchdog": WatchdogParams,
+    "limits": LimitParams,
+    "faults": FaultParams,
+    "sensor": SensorParams,
+    "chamber": ChamberParams,
+    "nodes": NodesParams,
+}
+
+
+def load_config(path: str | Path | None = None) -> NodeConfig:
+    """Load and validate a node parameter file (the packaged ``node_params.toml`` by default)."""
+    p = Path(path) if path is not None else DEFAULT_PATH
+    try:
+        raw = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: node parameter file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    return _from_raw(raw, str(p))
+
+
+def _to_raw(cfg: NodeConfig) -> dict[str, Any]:
+    raw: dict[str, Any] = {}
+    for name in _SECTIONS:
+        obj = getattr(cfg, name)
+        raw[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+    raw["variant"] = {
+        v: {f.name: getattr(getattr(cfg, v), f.name) for f in fields(VariantParams)}
+        for v in ("standard", "high_flow")
+    }
+    return raw
+
+
+def _coerce(src: str, where: str, name: str, value: Any, default: Any) -> Any:
+    """Check one field's type against its default's type (ints accepted where floats are expected)."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        raise ConfigError(f"{src}: [{where}] {name} = {value!r}: booleans are not accepted here")
+    if isinstance(default, float):
+        if not isinstance(value, int | float):
+            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a number")
+        return float(value)
+    if isinstance(default, int):
+        if not isinstance(value, int):
+            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected an integer")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a string")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        ):
+            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a list of integers")
+        return tuple(value)
+    return value
+
+
+def _section(src: str, where: str, cls: type, data: Any, template: Any | None = None) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{src}: [{where}] must be a table, got {data!r}")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{src}: [{where}] unknown field(s) {', '.join(unknown)}; expected {sorted(names)}")
+    base = template if template is not None else (cls() if cls is not VariantParams else None)
+    values: dict[str, Any] = {}
+    for f in fields(cls):
+        if f.name in data:
+            default = getattr(base, f.name) if base is not None else 0.0
+            values[f.name] = _coerce(src, where, f.name, data[f.name], default)
+        elif base is None:
+            raise ConfigError(f"{src}: [{where}] missing field {f.name}")
+    return cls(**values) if base is None else replace(base, **values)
+
+
+def _require(src: str, ok: bool, where: str, name: str, value: Any, expected: str) -> None:
+    if not ok:
+        raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected {expected}")
+
+
+def _from_raw(raw: dict[str, Any], src: str) -> NodeConfig:
+    known = {*_SECTIONS, "variant"}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise ConfigError(f"{src}: unknown section(s) {', '.join(unknown)}; expected {sorted(known)}")
+    parts = {name: _section(src, name, cls, raw.get(name, {})) for name, cls in _SECTIONS.items()}
+    variants = raw.get("variant", {})
+    if not isinstance(variants, dict) or set(variants) != {"standard", "high_flow"}:
+        got = sorted(variants) if isinstance(variants, dict) else variants
+        raise ConfigError(f"{src}: [variant] must hold exactly [variant.standard] and "
+                          f"[variant.high_flow], got {got!r}")
+    for v in ("standard", "high_flow"):
+        parts[v] = _section(src, f"variant.{v}", VariantParams, variants[v])
+    cfg = NodeConfig(**parts, source=src)
+    _validate(cfg)
+    return cfg
+
+
+def _validate(cfg: NodeConfig) -> None:
+    s = cfg.source
+    r = _require
+    r(s, cfg.supply.pressure_kpa > 0, "supply", "pressure_kpa", cfg.supply.pressure_kpa, "> 0")
+    r(s, cfg.supply.atmosphere_kpa_abs > 0, "supply", "atmosphere_kpa_abs",
+      cfg.supply.atmosphere_kpa_abs, "> 0")
+    r(s, cfg.supply.temperature_k > 0, "supply", "temperature_k", cfg.supply.temperature_k, "> 0 K")
+    r(s, cfg.clock.regulator_hz >= 1000.0, "clock", "regulator_hz", cfg.clock.regulator_hz,
+      ">= 1000 Hz (the firmware regulator runs at least at 1 kHz)")
+    r(s, 0 <= cfg.clock.drift_ppm_sigma <= 1000, "clock", "drift_ppm_sigma", cfg.clock.drift_ppm_sigma,
+      "0 .. 1000 ppm")
+    for sec, name in (("boot", "duration_s"), ("heartbeat", "period_s"), ("watchdog", "hold_after_s"),
+                      ("limits", "overpressure_after_s"), ("faults", "supply_low_after_s"),
+                      ("faults", "valve_fault_after_s"), ("faults", "sensor_fault_after_s"),
+                      ("faults", "e2e_clear_after_s")):
+        val = getattr(getattr(cfg, sec), name)
+        r(s, val > 0, sec, name, val, "> 0 s")
+    w = cfg.watchdog
+    r(s, w.safe_after_s > w.hold_after_s, "watchdog", "safe_after_s", w.safe_after_s,
+      f"> hold_after_s ({w.hold_after_s})")
+    lim = cfg.limits
+    r(s, 0 <= lim.min_kpa < lim.max_kpa, "limits", "min_kpa", lim.min_kpa,
+      f"0 <= min_kpa < max_kpa ({lim.max_kpa})")
+    r(s, lim.max_kpa <= 511.5, "limits", "max_kpa", lim.max_kpa, "<= 511.5 kPa (the bus target range)")
+    r(s, lim.max_kpa < cfg.supply.pressure_kpa, "limits", "max_kpa", lim.max_kpa,
+      f"< the supply pressure ({cfg.supply.pressure_kpa} kPa)")
+    r(s, lim.overpressure_kpa > lim.max_kpa, "limits", "overpressure_kpa", lim.overpressure_kpa,
+      f"> max_kpa ({lim.max_kpa})")
+    r(s, lim.min_kpa <= w.safe_pressure_kpa <= lim.max_kpa, "watchdog", "safe_pressure_kpa",
+      w.safe_pressure_kpa, f"within the limits [{lim.min_kpa}, {lim.max_kpa}] kPa")
+    sen = cfg.sensor
+    r(s, 6 <= sen.adc_bits <= 24, "sensor", "adc_bits", sen.adc_bits, "6 .. 24")
+    r(s, sen.full_scale_kpa > lim.overpressure_kpa, "sensor", "full_scale_kpa", sen.full_scale_kpa,
+      f"> overpressure_kpa ({lim.overpressure_kpa}) so overpressure is measurable")
+    r(s, sen.noise_kpa >= 0, "sensor", "noise_kpa", sen.noise_kpa, ">= 0")
+    r(s, sen.offset_sigma_kpa >= 0, "sensor", "offset_sigma_kpa", sen.offset_sigma_kpa, ">= 0")
+    r(s, 0 <= sen.rail_low_fraction < 0.1, "sensor", "rail_low_fraction", sen.rail_low_fraction,
+      "0 .. 0.1 (the sensor's zero sits at 10 % of the rail)")
+    r(s, 0.9 < sen.rail_high_fraction <= 1, "sensor", "rail_high_fraction", sen.rail_high_fraction,
+      "0.9 .. 1 (the sensor's full scale sits at 90 % of the rail)")
+    r(s, cfg.chamber.default_volume_ml > 0, "chamber", "default_volume_ml", cfg.chamber.default_volume_ml,
+      "> 0 ml")
+    n = cfg.nodes
+    r(s, n.count == 24, "nodes", "count", n.count, "24 (one node per muscle)")
+    r(s, all(1 <= k <= n.count for k in n.high_flow) and len(set(n.high_flow)) == len(n.high_flow),
+      "nodes", "high_flow", list(n.high_flow), f"distinct node numbers 1..{n.count}")
+    for vname in ("standard", "high_flow"):
+        v: VariantParams = getattr(cfg, vname)
+        where = f"variant.{vname}"
+        for name in ("fill_conductance_l_s_bar", "exhaust_conductance_l_s_bar", "valve_time_constant_s",
+                     "kp_per_kpa", "derivative_filter_s"):
+            val = getattr(v, name)
+            r(s, val > 0, where, name, val, "> 0")
+        for name in ("ki_per_kpa_s", "kd_s_per_kpa"):
+            val = getattr(v, name)
+            r(s, val >= 0, where, name, val, ">= 0")
+        r(s, 0 < v.critical_ratio < 1, where, "critical_ratio", v.critical_ratio, "0 < b < 1")
+        r(s, 0 <= v.integral_limit <= 1, where, "integral_limit", v.integral_limit, "0 .. 1")
+        r(s, 1 <= v.max_gain_boost <= 50, where, "max_gain_boost", v.max_gain_boost, "1 .. 50")

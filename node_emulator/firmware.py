@@ -1,0 +1,315 @@
+"""One valve node's event-rate firmware: CAN identity, acceptance filter, state machine, watchdog, faults.
+
+Each ``NodeFirmware`` is one node's independent firmware: its own receiver (alive-counter state and
+rejection counters), its own senders (alive counters), its own timers measured on its own drifting
+clock. What runs at 1 kHz (sensor, regulator, valve) lives vectorised in ``NodeHardware``; this
+object only writes that node's entry of the regulator's mode and target arrays, so whatever arrives
+on the bus, the regulator only ever sees a target inside ``[limits.min_kpa, limits.max_kpa]``.
+
+State machine (docs/node_emulator.md has the diagram)::
+
+    BOOT --boot.duration_s--> PRE_OPERATIONAL --NMT START--> OPERATIONAL
+    OPERATIONAL --NMT STOP--> PRE_OPERATIONAL
+    PRE_OPERATIONAL/OPERATIONAL --NMT ENTER_SAFE | HOST_ESTOP | watchdog safe--> SAFE
+    SAFE --NMT START--> OPERATIONAL                   (only an explicit host command; RESET reboots)
+    any --latched hardware fault--> FAULT (vent);  any --NMT RESET--> BOOT
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import TYPE_CHECKING
+
+import can
+
+from dbc.names import (
+    ESTOP,
+    NMT,
+    SYNC,
+    TARGET_SIGNALS,
+    TARGETS_PER_FRAME,
+    EmcyErrorCode,
+    FaultFlag,
+    NmtCommand,
+    NodeState,
+    emcy_name,
+    heartbeat_name,
+    status_name,
+    targets_name,
+)
+from node_emulator.regulator import CLOSED, REGULATE, VENT
+
+if TYPE_CHECKING:
+    from dbc.protocol import Protocol
+    from node_emulator.config import NodeConfig
+    from node_emulator.hardware import NodeHardware
+
+# Fault bits as plain ints: IntFlag arithmetic costs microseconds on the per-frame path.
+OVERPRESSURE = int(FaultFlag.OVERPRESSURE)
+SENSOR_FAULT = int(FaultFlag.SENSOR_FAULT)
+WATCHDOG_HOLD = int(FaultFlag.WATCHDOG_HOLD)
+WATCHDOG_SAFE = int(FaultFlag.WATCHDOG_SAFE)
+VALVE_FAULT = int(FaultFlag.VALVE_FAULT)
+SUPPLY_LOW = int(FaultFlag.SUPPLY_LOW)
+E2E_ERRORS = int(FaultFlag.E2E_ERRORS)
+TARGET_CLAMPED = int(FaultFlag.TARGET_CLAMPED)
+# Faults that latch and put the node in FAULT until an NMT RESET.
+LATCHED = OVERPRESSURE | SENSOR_FAULT | VALVE_FAULT
+# Hardware faults that clear by themselves when the monitor no longer sees them.
+SELF_CLEARING_HW = SUPPLY_LOW
+HW_BITS = LATCHED | SELF_CLEARING_HW
+# (bit, EMCY error code) in bit order: the EMCY of each newly set bit.
+EMCY_CODES: tuple[tuple[int, EmcyErrorCode], ...] = tuple((int(f), EmcyErrorCode[f.name]) for f in FaultFlag)
+NEVER = float("inf")
+
+
+class NodeFirmware:
+    """Firmware of valve node ``nn`` (1..24); frames in via ``on_frame``, frames out to ``outbox``."""
+
+    def __init__(self, nn: int, cfg: NodeConfig, proto: Protocol, hw: NodeHardware,
+                 outbox: list[can.Message]) -> None:
+        self.nn = nn
+        self.i = nn - 1
+        self.cfg = cfg
+        self.hw = hw
+        self.outbox = outbox
+        k, slot = divmod(self.i, TARGETS_PER_FRAME)
+        self.targets_message = targets_name(k + 1)
+        self.target_signal = TARGET_SIGNALS[slot]
+        self._proto = proto
+        self._accept = (ESTOP, NMT, SYNC, self.targets_message)
+        self.accept_ids: frozenset[int] = frozenset(proto.message(name).frame_id for name in self._accept)
+        self.tx_ids: frozenset[int] = frozenset(
+            proto.message(name(nn)).frame_id for name in (status_name, heartbeat_name, emcy_name))
+        self._new_comms()
+        pressure = proto.message(status_name(nn)).get_signal_by_name("pressure")
+        self._status_max_kpa = float(pressure.maximum) if pressure.maximum is not None else 511.5
+        self.emcy_inhibit_s = _emcy_inhibit_s(proto, emcy_name(nn))
+        self.high_flow = cfg.is_high_flow(nn)
+        self.sent: dict[str, int] = {"status": 0, "heartbeat": 0, "emcy": 0}
+        # (local time, from, to, why), the most recent transitions for tests and bench reports.
+        self.transitions: deque[tuple[float, NodeState, NodeState, str]] = deque(maxlen=256)
+        self._power_on(hw.clocks.local_time_of(self.i, 0.0), 0.0)
+
+    # -- lifecycle -----------------------------------------------------------------------------------
+    def _new_comms(self) -> None:
+        """A fresh receiver (counters and counter references) and senders with alive counters at 0."""
+        proto, nn = self._proto, self.nn
+        self.rx = proto.receiver(accept=self._accept)
+        self._rejected_seen = 0
+        self._status_tx = proto.sender(status_name(nn))
+        self._heartbeat_tx = proto.sender(heartbeat_name(nn))
+        self._emcy_tx = proto.sender(emcy_name(nn))
+
+    def halt(self) -> None:
+        """Power loss: the firmware stops and the valve solenoids de-energise (valve closed)."""
+        self._set_mode(CLOSED)
+
+    def reboot(self, local: float, t: float) -> None:
+        """Power back: RAM is gone, so receiver state and alive counters start afresh; then BOOT."""
+        self._new_comms()
+        self.transitions.append((local, self.state, NodeState.BOOT, "power on"))
+        self._power_on(local, t)
+
+    def _power_on(self, local: float, t: float) -> None:
+        """Power-on and NMT RESET: firmware state cleared, BOOT, boot-up heartbeat (CANopen style)."""
+        self.state = NodeState.BOOT
+        self.flags = 0  # FaultFlag bits
+        self.hw.reset_node(self.i)
+        self.last_target_kpa: float | None = None
+        self.last_target_local = -NEVER
+        self.boot_done_local = local + self.cfg.boot.duration_s
+        self.next_heartbeat_local = local
+        self.e2e_clear_local = NEVER
+        self._emcy_pending: deque[EmcyErrorCode] = deque(maxlen=len(FaultFlag))
+        self._emcy_allowed_local = local  # CANopen EMCY inhibit: earliest time of the next EMCY
+        self._local = local
+        self._watchdog_hold_local = NEVER
+        self._watchdog_safe_local = NEVER
+        self._set_mode(CLOSED)
+        self._heartbeat(local, t)
+
+    @property
+    def next_event_local(self) -> float:
+        """Local time of this node's next timer (boot end, heartbeat, watchdog, e2e flag clear)."""
+        nxt = min(self.next_heartbeat_local, self.e2e_clear_local)
+        if self._emcy_pending:
+            nxt = min(nxt, self._emcy_allowed_local)
+        if self.state == NodeState.BOOT:
+            nxt = min(nxt, self.boot_done_local)
+        elif self.state == NodeState.OPERATIONAL:
+            nxt = min(nxt, self._watchdog_hold_local, self._watchdog_safe_local)
+        return nxt
+
+    def on_time(self, local: float, t: float) -> None:
+        """Run every timer that expired by local time ``local`` (global time ``t`` stamps frames)."""
+        self._local = local
+        if self.state == NodeState.BOOT and local >= self.boot_done_local:
+            if self.flags & LATCHED:  # the self-test found a hardware fault
+                self._enter(NodeState.FAULT, local, f"self-test: {FaultFlag(self.flags & LATCHED)!r}")
+            else:
+                self._enter(NodeState.PRE_OPERATIONAL, local, "boot complete")
+        if self.state == NodeState.OPERATIONAL:
+            if local >= self._watchdog_safe_local:
+                self._raise(WATCHDOG_SAFE, t)
+                self._enter(NodeState.SAFE, local, "watchdog: no valid target")
+            elif local >= self._watchdog_hold_local:
+                self._watchdog_hold_local = NEVER
+                self._raise(WATCHDOG_HOLD, t)  # the regulator keeps the last target
+        if local >= self.e2e_clear_local:
+            self.e2e_clear_local = NEVER
+            self.flags &= ~E2E_ERRORS
+        if local >= self.next_heartbeat_local:
+            self._heartbeat(local, t)
+        if self._emcy_pending and local >= self._emcy_allowed_local:
+            self._emcy(self._emcy_pending.popleft(), t)
+
+    def on_hardware(self, detected: int, local: float, t: float) -> None:
+        """The hardware monitors' bits changed: raise new faults, clear self-clearing ones."""
+        self._local = local
+        bits = int(detected) & HW_BITS
+        if not bits & SELF_CLEARING_HW:
+            self.flags &= ~SELF_CLEARING_HW
+        self._raise(bits, t)
+        if self.flags & LATCHED and self.state not in (NodeState.FAULT, NodeState.BOOT):
+            self._enter(NodeState.FAULT, local, f"hardware fault {FaultFlag(self.flags & LATCHED)!r}")
+
+    # -- frames in -------------------------------------------------------------------------------
+    def on_frame(self, msg: can.Message, local: float, t: float) -> None:
+        """Check one frame through this node's receiver and act on it (never raises on bad input)."""
+        self._local = local
+        rx = self.rx
+        frame = rx.receive(msg)
+        if frame is None:
+            if rx.received - rx.accepted - rx.filtered != self._rejected_seen:  # dropped by a check
+                self._rejected_seen = rx.received - rx.accepted - rx.filtered
+                self._raise(E2E_ERRORS, t)
+                self.e2e_clear_local = local + self.cfg.faults.e2e_clear_after_s
+            return
+        if self.state == NodeState.BOOT:
+            return  # the self-test is running: frames are checked and counted, not acted on
+        kind = frame.kind
+        if kind == "HOST_SYNC":
+            self._status(t)
+        elif kind == "HOST_TARGETS":
+            self._on_target(float(frame.signals[self.target_signal]), local, t)
+        elif kind == "HOST_NMT":
+            node_id = int(frame.signals["node_id"])
+            if node_id in (0, self.nn):
+                self._on_nmt(NmtCommand(int(frame.signals["command"])), local, t)
+        elif kind == "HOST_ESTOP" and self.state in (NodeState.PRE_OPERATIONAL, NodeState.OPERATIONAL):
+            self._enter(NodeState.SAFE, local, f"HOST_ESTOP reason {int(frame.signals['reason'])}")
+
+    def _on_target(self, value_kpa: float, local: float, t: float) -> None:
+        lim = self.cfg.limits
+        clamped = min(max(value_kpa, lim.min_kpa), lim.max_kpa)
+        if clamped != value_kpa:
+            self._raise(TARGET_CLAMPED, t)
+        else:
+            self.flags &= ~TARGET_CLAMPED
+        self.last_target_kpa = clamped
+        self.last_target_local = local
+        if self.state == NodeState.OPERATIONAL:
+            self.flags &= ~WATCHDOG_HOLD
+            self._arm_watchdog(local)
+            self.hw.regulator.target_kpa[self.i] = clamped
+
+    def _on_nmt(self, cmd: NmtCommand, local: float, t: float) -> None:
+        s = self.state
+        if cmd == NmtCommand.RESET:
+            self.transitions.append((local, s, NodeState.BOOT, "NMT RESET"))
+            self.rx.forget()
+            self._power_on(local, t)
+        elif s == NodeState.FAULT:
+            return  # only RESET leaves FAULT
+        elif cmd == NmtCommand.START and s in (NodeState.PRE_OPERATIONAL, NodeState.SAFE):
+            self._enter(NodeState.OPERATIONAL, local, "NMT START")
+        elif cmd == NmtCommand.STOP and s == NodeState.OPERATIONAL:
+            self._enter(NodeState.PRE_OPERATIONAL, local, "NMT STOP")
+        elif cmd == NmtCommand.ENTER_SAFE and s in (NodeState.PRE_OPERATIONAL, NodeState.OPERATIONAL):
+            self._enter(NodeState.SAFE, local, "NMT ENTER_SAFE")
+
+    # -- state ---------------------------------------------------------------------------------------
+    def _enter(self, new: NodeState, local: float, why: str) -> None:
+        old = self.state
+        if new == old:
+            return
+        self.transitions.append((local, old, new, why))
+        self.state = new
+        reg = self.hw.regulator
+        lim = self.cfg.limits
+        if old == NodeState.SAFE:
+            self.flags &= ~WATCHDOG_SAFE
+        self._watchdog_hold_local = self._watchdog_safe_local = NEVER
+        if new == NodeState.OPERATIONAL:
+            # A target received within the hold time is current; otherwise hold what the chamber has.
+            fresh = (self.last_target_kpa is not None
+                     and local - self.last_target_local < self.cfg.watchdog.hold_after_s)
+            if fresh:
+                target = self.last_target_kpa
+            else:
+                measured = float(self.hw.sensor.measured_kpa[self.i])
+                target = min(max(measured, lim.min_kpa), lim.max_kpa)
+            reg.target_kpa[self.i] = target
+            self.flags &= ~WATCHDOG_HOLD
+            self._arm_watchdog(self.last_target_local if fresh else local)
+            self._set_mode(REGULATE)
+        elif new == NodeState.SAFE:
+            reg.target_kpa[self.i] = self.cfg.watchdog.safe_pressure_kpa
+            self._set_mode(REGULATE)
+        elif new == NodeState.FAULT:
+            self._set_mode(VENT)
+        else:
+            self._set_mode(CLOSED)
+
+    def _arm_watchdog(self, since_local: float) -> None:
+        w = self.cfg.watchdog
+        self._watchdog_hold_local = since_local + w.hold_after_s
+        self._watchdog_safe_local = since_local + w.safe_after_s
+
+    def _set_mode(self, mode: int) -> None:
+        self.hw.regulator.set_mode(self.i, mode)
+
+    def _raise(self, bits: int, t: float) -> None:
+        """Set fault bits; one EMCY per bit that was not set before."""
+        new = bits & ~self.flags
+        self.flags |= bits
+        if not new:
+            return
+        for bit, code in EMCY_CODES:
+            if bit & new:
+                if not self._emcy_pending and self._local >= self._emcy_allowed_local:
+                    self._emcy(code, t)
+                else:  # inside the inhibit time: queued, sent when it expires
+                    self._emcy_pending.append(code)
+
+    # -- frames out ----------------------------------------------------------------------------------
+    def _status(self, t: float) -> None:
+        measured, command = self.hw.snapshot()
+        pressure = min(max(measured[self.i], 0.0), self._status_max_kpa)
+        valve = min(max(command[self.i], -1.0), 1.0)
+        self.outbox.append(self._status_tx._encode_trusted(
+            {"pressure": pressure, "valve_cmd": valve, "state": int(self.state),
+             "fault": int(bool(self.flags))}, t))
+        self.sent["status"] += 1
+
+    def _heartbeat(self, local: float, t: float) -> None:
+        self.outbox.append(self._heartbeat_tx.encode(
+            {"state": int(self.state), "fault_flags": int(self.flags)}, t))
+        self.sent["heartbeat"] += 1
+        period = self.cfg.heartbeat.period_s
+        self.next_heartbeat_local = max(self.next_heartbeat_local + period, local)
+
+    def _emcy(self, code: EmcyErrorCode, t: float) -> None:
+        self.outbox.append(self._emcy_tx.encode({"error_code": int(code), "fault_flags": int(self.flags)}, t))
+        self.sent["emcy"] += 1
+        self._emcy_allowed_local = self._local + self.emcy_inhibit_s
+
+
+def _emcy_inhibit_s(proto: Protocol, name: str) -> float:
+    """The EMCY inhibit time from the DBC (``GenMsgDelayTime``, ms, the minimum inter-arrival time the
+    bus budget assumes); 0 when the DBC gives none."""
+    msg = proto.message(name)
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    value = attrs["GenMsgDelayTime"].value if "GenMsgDelayTime" in attrs else 0
+    return max(float(value), 0.0) / 1000.0

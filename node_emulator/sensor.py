@@ -1,0 +1,67 @@
+"""Pressure sensor and ADC of every node: offset, white noise, ratiometric output, quantisation.
+
+The sensor is ratiometric: 10 % of the rail at 0 kPa gauge, 90 % at full scale, so a broken wire
+(output at a rail) is distinguishable from a real reading; codes outside
+[rail_low_fraction, rail_high_fraction] of full code flag ``sensor_fault``. A seeded generator makes
+every run reproducible; each node has its own calibration offset drawn once.
+
+Vectorised over the nodes; pure maths, no I/O.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from node_emulator.config import SensorParams
+
+ZERO_FRACTION = 0.1  # rail fraction at 0 kPa gauge
+SPAN_FRACTION = 0.8  # rail fraction from 0 kPa to full scale
+NOISE_BLOCK = 1024
+
+
+class SensorBank:
+    def __init__(self, params: SensorParams, n: int) -> None:
+        self.p = params
+        self.rng = np.random.default_rng(params.seed)
+        self.offset_kpa = self.rng.normal(0.0, params.offset_sigma_kpa, n)
+        self.full_code = float(2**params.adc_bits - 1)
+        self.low_code = params.rail_low_fraction * self.full_code
+        self.high_code = params.rail_high_fraction * self.full_code
+        self.kpa_per_code = params.full_scale_kpa / (SPAN_FRACTION * self.full_code)
+        self.n = n
+        self._scale = SPAN_FRACTION * self.full_code / params.full_scale_kpa  # codes per kPa
+        self._zero = float(round(ZERO_FRACTION * self.full_code))  # the code the firmware calls 0 kPa
+        # Bench-injected faults: a forced rail fraction (0 open wire, 1 short) where not NaN.
+        self.forced_fraction = np.full(n, np.nan)
+        self._forced = np.zeros(n, dtype=bool)
+        self.code = np.full(n, self._zero)
+        self.measured_kpa = np.zeros(n)  # the firmware's reading of the latest code, gauge kPa
+        self.extra_offset_kpa = np.zeros(n)
+        self._noise = np.empty((0, n))
+        self._noise_row = NOISE_BLOCK  # draw noise in blocks: one generator call per NOISE_BLOCK ticks
+
+    def force(self, i: int, rail_fraction: float | None, extra_offset_kpa: float = 0.0) -> None:
+        """Bench fault injection on node index ``i``: output stuck at a rail fraction (None = healthy)."""
+        self.forced_fraction[i] = np.nan if rail_fraction is None else float(rail_fraction)
+        self._forced = ~np.isnan(self.forced_fraction)
+        self.extra_offset_kpa[i] = float(extra_offset_kpa)
+
+    def sample(self, mask: np.ndarray | None, true_gauge_kpa: np.ndarray) -> None:
+        """Take one ADC sample on the nodes in ``mask`` (a firmware tick; None = all nodes)."""
+        kpa = true_gauge_kpa + self.offset_kpa + self.extra_offset_kpa
+        if self._noise_row == NOISE_BLOCK:
+            self._noise = self.rng.normal(0.0, self.p.noise_kpa, (NOISE_BLOCK, self.n))
+            self._noise_row = 0
+        noise = self._noise[self._noise_row]
+        self._noise_row += 1
+        code = np.rint((kpa + noise) * self._scale + self._zero)
+        if self._forced.any():
+            code = np.where(self._forced, np.rint(self.forced_fraction * self.full_code), code)
+        code = np.minimum(np.maximum(code, 0.0), self.full_code)
+        self.code = code if mask is None else np.where(mask, code, self.code)
+        self.measured_kpa = (self.code - self._zero) * self.kpa_per_code
+
+
+    @property
+    def out_of_range(self) -> np.ndarray:
+        return (self.code < self.low_code) | (self.code > self.high_code)
