@@ -1,0 +1,418 @@
+"""The deployable host program: start-up, the real-time loop, supervision verdicts and every exit path.
+
+Phases:
+ 1. start-up: SYNC every cycle (nodes answer with status, so pressures are known), NMT START until every
+    configured node reports OPERATIONAL, hold targets = measured pressures meanwhile (the node watchdog
+    wants targets; holding what the chamber has moves nothing), wait for the first pose sample;
+ 2. run: per cycle poll CAN and pose, supervision verdict, controller step, 5 targets + SYNC, logs;
+ 3. stop (task done, SIGINT/SIGTERM, lost node under go-safe, lost pose, NaN/inf, internal error):
+    safe targets, HOST_ESTOP when it is a fault, NMT ENTER_SAFE to all, flush every log, summary.json.
+
+Exit codes: 0 task finished or stopped by a signal; 3 safe stop on a fault; 2 bad input or start-up
+failure (raised as UmarmError before the loop, printed by the CLI).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+
+from dbc.names import EstopReason, NmtCommand, NodeState
+from dbc.protocol import Protocol
+from host.can_io import TxRx
+from host.config import HostConfig
+from host.controller.core import Controller, ControllerFaultError, Measurement, StepOutput
+from host.errors import UmarmError
+from host.logging.can_trace import CanTrace
+from host.logging.run_folder import RunFolder
+from host.logging.state_log import StateLog
+from host.logging.summary import write_summary
+from host.metrics import RunMetrics
+from host.model.arm import ArmModel
+from host.pose_source import PoseSource
+from host.scheduler import Scheduler
+from host.supervision import NodeSupervisor
+from host.tasks.reach import check_reachable
+from host.tasks.spec import Task
+
+EXIT_OK = 0
+EXIT_SAFE_STOP = 3
+NMT_RETRY_S = 0.2
+
+
+class StartupError(UmarmError):
+    """The configured nodes or the pose stream did not come up in time."""
+
+
+@dataclass
+class Stop:
+    cause: str
+    reason: EstopReason | None  # None: orderly stop (no e-stop broadcast)
+    exit_code: int
+
+
+@dataclass
+class _Flags:
+    signal_name: str | None = None
+    events: list[str] = field(default_factory=list)
+
+
+class HostApp:
+    """Wires the parts together; owns nothing but the loop. ``run()`` returns the exit code."""
+
+    def __init__(
+        self,
+        arm: ArmModel,
+        task: Task,
+        cfg: HostConfig,
+        bus: can.BusABC,
+        proto: Protocol,
+        pose: PoseSource | None,
+        rate_hz: float,
+        run_folder: RunFolder | None,
+        listen_only: bool = False,
+        duration_s: float | None = None,
+        on_cycle: Callable[[HostApp], None] | None = None,
+        install_signals: bool = True,
+    ) -> None:
+        self.arm, self.task, self.cfg = arm, task, cfg
+        self.rate_hz = rate_hz
+        self.listen_only = listen_only
+        self.duration_s = duration_s
+        self.on_cycle = on_cycle
+        self.install_signals = install_signals
+        self.folder = run_folder
+        self.sup = NodeSupervisor(cfg.supervision, period_s=1.0 / rate_hz)
+        self.trace = (
+            CanTrace(run_folder.root / f"can_trace.{cfg.logging.trace_format}") if run_folder else None
+        )
+        self.io = TxRx(bus, proto, self.sup, trace=self.trace, listen_only=listen_only)
+        self.pose = pose
+        self.controller = None if listen_only else Controller(arm, task, cfg.controller, rate_hz)
+        self.sched = Scheduler(rate_hz)
+        self.metrics = RunMetrics()
+        self.state_log = StateLog(run_folder.state_log) if run_folder and not listen_only else None
+        self.recording = None
+        if run_folder and cfg.logging.rrd and not listen_only:
+            from host.logging.recording import Recording
+
+            self.recording = Recording(run_folder.recording, cfg.logging.rrd_every)
+        self._events_fh = run_folder.events_log.open("w") if run_folder else None
+        self.flags = _Flags()
+        self.phase = "startup"
+        self.stop: Stop | None = None
+        self.t_start_mono = 0.0
+        self.startup_s = 0.0
+        self.last_out: StepOutput | None = None
+        self.p_cmd_pa = np.full(24, np.nan)
+        self.run_cycles = 0
+        self.step_ns: list[int] = []  # controller step alone (IK + IC + PID), per cycle
+
+    # -- events ------------------------------------------------------------------------------------
+    def log_event(self, text: str, echo: bool = True) -> None:
+        line = f"{time.monotonic() - self.t_start_mono:10.3f} s  {text}"
+        self.flags.events.append(line)
+        if self._events_fh is not None:
+            self._events_fh.write(line + "\n")
+            self._events_fh.flush()
+        if echo:
+            print(f"umarm host: {text}", file=sys.stderr)
+
+    def _drain_supervisor_events(self) -> None:
+        for ev in self.sup.take_events():
+            node = f"VALVE_{ev.node:02d}" if ev.node else "-"
+            self.log_event(f"{ev.kind:9s} {node}: {ev.detail}", echo=ev.kind in ("lost", "emcy", "recovered"))
+
+    def _signal(self, signum: int, _frame: Any) -> None:
+        self.flags.signal_name = signal.Signals(signum).name
+
+    # -- main --------------------------------------------------------------------------------------
+    def run(self) -> int:
+        old: dict[int, Any] = {}
+        if self.install_signals:
+            for s in (signal.SIGINT, signal.SIGTERM):
+                old[s] = signal.signal(s, self._signal)
+        self.t_start_mono = time.monotonic()
+        try:
+            try:
+                if self.listen_only:
+                    self.stop = self._listen()
+                elif self._startup():
+                    self.phase = "run"
+                    self.stop = self._loop()
+                else:
+                    self.stop = Stop(f"{self.flags.signal_name} received during start-up", None, EXIT_OK)
+            except UmarmError as exc:
+                if self.phase != "startup":
+                    raise
+                # bad task for this pose, nodes or pose missing: safe the bus, then report (exit 2)
+                self.stop = Stop(f"start-up failed: {exc}", None, 2)
+                self._safe_stop()
+                raise
+            except Exception as exc:  # internal error (or a bus failure mid-run): stop safely, log the cause
+                self.stop = Stop(
+                    f"internal error: {type(exc).__name__}: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP
+                )
+                self.log_event("traceback:\n" + traceback.format_exc(), echo=False)
+            if self.stop is not None and self.stop.exit_code != 2:
+                self._safe_stop()
+            return self.stop.exit_code if self.stop else EXIT_OK
+        finally:
+            self._close()
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    # -- start-up ----------------------------------------------------------------------------------
+    def _startup(self) -> bool:
+        """False when a signal asked to stop before the nodes and the pose were up."""
+        sup, io = self.sup, self.io
+        cfg = self.cfg
+        deadline = time.monotonic() + cfg.supervision.startup_timeout_s
+        pose_deadline = time.monotonic() + cfg.startup_pose_timeout_s
+        last_start = -1e9
+        all_nodes = len(cfg.supervision.nodes) == 24
+        pending_nodes: list[int] = []
+        self.sched.start()
+        self.log_event(f"start-up: waiting for nodes {_ranges(cfg.supervision.nodes)} to be OPERATIONAL")
+        while True:
+            tick = self.sched.wait()
+            io.poll()
+            if self.pose is not None:
+                self.pose.poll()
+            sup.end_cycle(time.monotonic(), running=False)
+            self._drain_supervisor_events()
+            if self.flags.signal_name:
+                self.sched.done()
+                return False
+            now = time.monotonic()
+            missing = sup.missing_required()
+            if missing and now - last_start >= NMT_RETRY_S:
+                last_start = now
+                if all_nodes:
+                    io.nmt(NmtCommand.START, 0)
+                else:
+                    pending_nodes = list(missing)
+            if pending_nodes and io.nmt(NmtCommand.START, pending_nodes[0]):
+                pending_nodes.pop(0)
+            hold = np.where(np.isnan(sup.pressure_pa), self.cfg.controller.safe_kpa * 1e3, sup.pressure_pa)
+            if self.controller is not None:  # never a target outside the limits, not even a hold target
+                hold = np.clip(hold, self.controller.p_lo, self.controller.p_hi)
+            io.send_cycle(hold / 1e3, tick.cycle, self._host_us())
+            self.sched.done()
+            pose_ok = self.pose is None or self.pose.q is not None
+            if not missing and pose_ok and not np.isnan(sup.pressure_pa[sup.required]).any():
+                break
+            if missing and now > deadline:
+                states = ", ".join(f"VALVE_{n:02d}={_state(sup.state[n - 1])}" for n in missing[:8])
+                raise StartupError(
+                    f"nodes not OPERATIONAL after {cfg.supervision.startup_timeout_s:g} s: {states}"
+                    f"{' ...' if len(missing) > 8 else ''} (bus {self.io.bus.channel_info})"
+                )
+            if not pose_ok and now > pose_deadline:
+                raise StartupError(
+                    f"no pose datagram on udp://{self.pose.address[0]}:{self.pose.address[1]} within "
+                    f"{cfg.startup_pose_timeout_s:g} s (bad datagrams: {self.pose.bad_datagrams}"
+                    f"{'; ' + self.pose.last_error if self.pose.last_error else ''})"
+                )
+        if self.pose is not None:
+            origin = self.arm.tip_position(np.clip(self.pose.q, self.arm.q_min, self.arm.q_max))
+            check_reachable(self.task, self.arm, origin)
+        self.startup_s = time.monotonic() - self.t_start_mono
+        self.log_event(f"start-up complete in {self.startup_s:.2f} s; running task {self.task.name!r}")
+        return True
+
+    # -- run ---------------------------------------------------------------------------------------
+    def _measurement(self) -> Measurement:
+        p = self.sup.pressure_pa.copy()
+        stale = ~self.sup.usable()
+        if stale.any():  # lost node under hold-others: use what was commanded as the best estimate
+            fallback = np.where(np.isnan(self.p_cmd_pa), self.cfg.controller.safe_kpa * 1e3, self.p_cmd_pa)
+            p[stale] = fallback[stale]
+        q = self.pose.q if self.pose is not None else np.zeros(12)
+        return Measurement(np.asarray(q, float), p)
+
+    def _loop(self) -> Stop:
+        assert self.controller is not None
+        ctl, sup, io = self.controller, self.sup, self.io
+        self.sched = Scheduler(self.rate_hz)
+        self.sched.start()
+        duration = self.task.duration_s if self.duration_s is None else self.duration_s
+        while True:
+            tick = self.sched.wait()
+            io.poll()
+            if self.pose is not None:
+                self.pose.poll()
+            verdict = sup.end_cycle(time.monotonic())
+            self._drain_supervisor_events()
+            if self.flags.signal_name:
+                return Stop(f"{self.flags.signal_name} received", None, EXIT_OK)
+            if verdict.safe_stop:
+                return Stop(verdict.cause, verdict.reason, EXIT_SAFE_STOP)
+            if self.pose is not None and self.pose.age_s() > self.cfg.pose_timeout_s:
+                return Stop(
+                    f"pose stream lost: no sample for {self.pose.age_s():.3f} s "
+                    f"(timeout {self.cfg.pose_timeout_s:g} s)",
+                    EstopReason.COMM_LOSS,
+                    EXIT_SAFE_STOP,
+                )
+            if tick.t_s >= duration:
+                return Stop(f"task {self.task.name!r} finished after {duration:g} s", None, EXIT_OK)
+            meas = self._measurement()
+            t_step = time.perf_counter_ns()
+            try:
+                out = ctl.step(meas, tick.t_s)
+            except ControllerFaultError as exc:
+                return Stop(f"controller fault: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP)
+            self.step_ns.append(time.perf_counter_ns() - t_step)
+            io.send_cycle(out.p_cmd / 1e3, tick.cycle, self._host_us())
+            compute_ns = self.sched.done()  # read-to-send: the time-critical part of the cycle
+            ctl.diagnose(out, meas)
+            self.p_cmd_pa = out.p_cmd
+            self.last_out = out
+            self.run_cycles += 1
+            self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
+            if self.on_cycle is not None:
+                self.on_cycle(self)
+
+    def _log_cycle(
+        self, out: StepOutput, meas: Measurement, cycle: int, compute_us: float, lateness_us: float
+    ) -> None:
+        err, ce = self.metrics.add(out)
+        if self.state_log is not None:
+            self.state_log.write(out, meas.q, meas.p, cycle, compute_us, lateness_us, err, ce)
+        if self.recording is not None and cycle % self.recording.every == 0:
+            ref_frames = self.controller.ref.link_frames if self.controller else None
+            meas_frames, _ = self.arm.fk(np.clip(meas.q, self.arm.q_min, self.arm.q_max))
+            self.recording.log(cycle, out, ref_frames, meas_frames, compute_us, lateness_us, meas.p)
+
+    # -- listen-only -------------------------------------------------------------------------------
+    def _listen(self) -> Stop:
+        self.sched.start()
+        duration = self.duration_s
+        report_every = max(1, int(self.rate_hz))
+        while True:
+            tick = self.sched.wait()
+            self.io.poll()
+            if self.pose is not None:
+                self.pose.poll()
+            self.sup.end_cycle(time.monotonic(), running=False)
+            self._drain_supervisor_events()
+            self.sched.done()
+            if tick.cycle % report_every == 0:
+                states = [_state(s) for s in self.sup.state]
+                counts = {s: states.count(s) for s in sorted(set(states))}
+                rej = {k: v for k, v in self.io.rejected_by_reason().items() if v}
+                self.log_event(
+                    f"listen: frames {self.io.frames_rx}, states {counts}, rejected {rej}", echo=True
+                )
+            if self.flags.signal_name:
+                return Stop(f"{self.flags.signal_name} received", None, EXIT_OK)
+            if duration is not None and tick.t_s >= duration:
+                return Stop(f"listen-only for {duration:g} s", None, EXIT_OK)
+
+    # -- stop --------------------------------------------------------------------------------------
+    def _safe_stop(self) -> None:
+        """Safe pressures, e-stop on faults, nodes to SAFE. Never raises (the logs must still flush)."""
+        stop = self.stop
+        assert stop is not None
+        self.log_event(f"stopping: {stop.cause}")
+        if self.listen_only:
+            return
+        io = self.io
+        safe = np.full(24, self.cfg.controller.safe_kpa)
+        if self.controller is not None:
+            safe = self.controller.safe_targets() / 1e3
+        try:
+            if stop.reason is not None:
+                io.estop(stop.reason, block=True)
+                self.log_event(f"HOST_ESTOP sent, reason {stop.reason.name}")
+            io.send_cycle(safe, self.sched.next_cycle, self._host_us())
+            io.nmt(NmtCommand.ENTER_SAFE, 0, block=True)
+            self.log_event(
+                f"NMT ENTER_SAFE sent to all nodes; safe targets {self.cfg.controller.safe_kpa:g} kPa"
+            )
+            # Let the nodes answer once more so the trace shows them entering SAFE.
+            t_end = time.monotonic() + 0.05
+            while time.monotonic() < t_end:
+                io.send_sync(self.sched.next_cycle, self._host_us())
+                time.sleep(0.01)
+                io.poll()
+            self._drain_supervisor_events()
+        except Exception as exc:  # the bus itself failed; nodes fall back on their watchdogs
+            self.log_event(
+                f"safe stop could not reach the bus: {type(exc).__name__}: {exc}; node watchdogs will vent"
+            )
+
+    def _close(self) -> None:
+        for closer in (self.state_log, self.recording, self.trace):
+            if closer is not None:
+                try:
+                    closer.close()
+                except Exception as exc:
+                    self.log_event(f"closing {type(closer).__name__} failed: {exc}")
+        if self.folder is not None:
+            try:
+                write_summary(self.folder.summary, self.summary())
+            except OSError as exc:
+                print(f"umarm host: cannot write summary.json: {exc}", file=sys.stderr)
+        if self._events_fh is not None:
+            self._events_fh.close()
+            self._events_fh = None
+
+    def _host_us(self) -> int:
+        return int((time.monotonic() - self.t_start_mono) * 1e6)
+
+    def summary(self) -> dict[str, Any]:
+        stop = self.stop
+        return {
+            "task": self.task.name,
+            "task_file": self.task.source,
+            "arm": self.arm.morph.name,
+            "rate_hz": self.rate_hz,
+            "listen_only": self.listen_only,
+            "exit_code": stop.exit_code if stop else None,
+            "stop_cause": stop.cause if stop else None,
+            "estop_reason": stop.reason.name if stop and stop.reason is not None else None,
+            "startup_s": self.startup_s,
+            "timing": {
+                **self.sched.stats.summary(),
+                "controller_step_us_p50": float(np.percentile(self.step_ns, 50)) / 1e3
+                if self.step_ns
+                else None,
+                "controller_step_us_p99": float(np.percentile(self.step_ns, 99)) / 1e3
+                if self.step_ns
+                else None,
+                "note": "compute_us = read-to-send of the cycle (CAN + pose poll, supervision, step, send)",
+            },
+            "metrics": self.metrics.summary(),
+            "can": {
+                "frames_rx": self.io.frames_rx,
+                "frames_tx": self.io.frames_tx,
+                "rejected": self.io.rejected_by_reason(),
+                "foreign_host_frames": self.io.foreign_host_frames,
+                "own_echoes": self.io.own_echoes,
+            },
+            "pose": self.pose.stats() if self.pose is not None else None,
+            "nodes": self.sup.table(),
+            "events": self.flags.events[-200:],
+            "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes)},
+        }
+
+
+def _state(v: int) -> str:
+    try:
+        return NodeState(int(v)).name
+    except ValueError:
+        return "never heard" if v < 0 else str(v)
+
+
+def _ranges(nodes: tuple[int, ...]) -> str:
+    return "01..24" if len(nodes) == 24 else ",".join(f"{n:02d}" for n in nodes)

@@ -1,0 +1,210 @@
+"""The host's CAN side: open any python-can bus, send targets + SYNC, NMT, e-stop; decode and check
+everything received and hand it to the supervisor.
+
+No maths and no knowledge of what is on the other end: the same code talks to ``socketcan:can0`` on the
+real arm and to the emulated nodes on ``virtual`` or ``udp_multicast``. Every frame goes through
+``dbc.protocol`` (cantools + E2E); every frame in both directions goes to the trace writer.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from dbc.names import ESTOP, N_TARGET_FRAMES, NMT, SYNC, EstopReason, NmtCommand, targets_name
+from dbc.protocol import Protocol
+from host.errors import UmarmError
+from host.supervision import NodeSupervisor
+
+# Minimum inter-arrival times the DBC declares for event messages (GenMsgDelayTime); see CONVENTIONS.md.
+NMT_MIN_INTERVAL_S = 0.050
+ESTOP_MIN_INTERVAL_S = 0.020
+
+
+class BusError(UmarmError):
+    """A bus that cannot be opened or written (bad spec, missing interface, device down)."""
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    interface: str
+    channel: str | None
+
+    @classmethod
+    def parse(cls, text: str) -> BusSpec:
+        """``INTERFACE[:CHANNEL]``: ``socketcan:can0``, ``virtual:bench``, ``udp_multicast:239.0.0.1``."""
+        iface, sep, channel = text.partition(":")
+        if not iface:
+            raise BusError(
+                f"--bus {text!r}: expected INTERFACE[:CHANNEL], e.g. socketcan:can0 or virtual:bench"
+            )
+        if iface not in can.interfaces.VALID_INTERFACES:
+            raise BusError(
+                f"--bus {text!r}: unknown python-can interface {iface!r}; expected one of "
+                f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
+            )
+        return cls(iface, channel if sep else None)
+
+    def __str__(self) -> str:
+        return self.interface if self.channel is None else f"{self.interface}:{self.channel}"
+
+
+def open_bus(text: str, bitrate: int | None = None) -> can.BusABC:
+    spec = BusSpec.parse(text)
+    kwargs: dict[str, object] = {"interface": spec.interface}
+    if spec.channel is not None:
+        kwargs["channel"] = spec.channel
+    if spec.interface == "udp_multicast":
+        kwargs["hop_limit"] = 0  # never leave the host (DESIGN.md: private namespace, hop limit 0)
+    if spec.interface == "virtual" and spec.channel is None:
+        kwargs["channel"] = "umarm"
+    if bitrate is not None and spec.interface not in ("virtual", "udp_multicast", "socketcan"):
+        kwargs["bitrate"] = bitrate
+    try:
+        return can.Bus(**kwargs)
+    except Exception as exc:  # python-can raises many types (OSError, CanError, ImportError, ValueError)
+        raise BusError(f"--bus {spec}: cannot open the bus: {type(exc).__name__}: {exc}") from None
+
+
+class TxRx:
+    """Bus handle + protocol + supervisor. Call :meth:`poll` once per cycle, then the send methods."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        proto: Protocol,
+        supervisor: NodeSupervisor,
+        trace: Callable[[can.Message], None] | None = None,
+        listen_only: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.bus = bus
+        self.proto = proto
+        self.sup = supervisor
+        self.trace = trace
+        self.listen_only = listen_only
+        self.clock = clock
+        self.rx = proto.receiver()
+        self._sync = proto.sender(SYNC)
+        self._targets = proto.targets_sender()
+        self._nmt = proto.sender(NMT)
+        self._estop = proto.sender(ESTOP)
+        self._last_nmt = -1e9
+        self._last_estop = -1e9
+        self._rejected_seen: dict[tuple[str, str], int] = {}
+        self._rejected_total = 0
+        self.frames_rx = 0
+        self.frames_tx = 0
+        self.send_errors = 0
+        self.foreign_host_frames = 0  # HOST_* frames from another sender: a second host on the bus
+        self.own_echoes = 0  # our own frames handed back by the transport (udp_multicast loops them)
+        self._recent_tx: deque[tuple[int, bytes]] = deque(maxlen=64)
+        host_msgs = [ESTOP, NMT, SYNC, *(targets_name(k) for k in range(1, N_TARGET_FRAMES + 1))]
+        self._host_ids = frozenset(proto.message(n).frame_id for n in host_msgs)
+
+    # -- receive -----------------------------------------------------------------------------------
+    def poll(self, max_frames: int = 10_000) -> int:
+        """Drain every pending frame without blocking; returns how many arrived."""
+        n = 0
+        bus, rx, sup, trace, host_ids = self.bus, self.rx, self.sup, self.trace, self._host_ids
+        while n < max_frames:
+            msg = bus.recv(timeout=0.0)
+            if msg is None:
+                break
+            n += 1
+            if msg.arbitration_id in host_ids and (msg.arbitration_id, bytes(msg.data)) in self._recent_tx:
+                self.own_echoes += 1  # a transport echo of what we sent: already traced as Tx
+                continue
+            if trace is not None:
+                trace(msg)
+            frame = rx.receive(msg)
+            if frame is None:
+                continue
+            kind, nn, s = frame.kind, frame.node, frame.signals
+            if kind == "NODE_STATUS":
+                sup.on_status(
+                    nn, float(s["pressure"]) * 1e3, float(s["valve_cmd"]), int(s["state"]), bool(s["fault"])
+                )
+            elif kind == "NODE_HEARTBEAT":
+                sup.on_heartbeat(nn, int(s["state"]), int(s["fault_flags"]))
+            elif kind == "NODE_EMCY":
+                sup.on_emcy(nn, int(s["error_code"]), int(s["fault_flags"]))
+            else:
+                self.foreign_host_frames += 1
+        self.frames_rx += n
+        if rx.rejected_total != self._rejected_total:
+            self._attribute_rejections()
+        return n
+
+    def _attribute_rejections(self) -> None:
+        """Turn the receiver's new (message, reason) rejections into per-node E2E events."""
+        self._rejected_total = self.rx.rejected_total
+        for key, count in self.rx.rejected.items():
+            new = count - self._rejected_seen.get(key, 0)
+            if new <= 0:
+                continue
+            self._rejected_seen[key] = count
+            name, reason = key
+            kind, nn = self.proto.kind_and_index(name)
+            if nn is None or not kind.startswith("NODE_"):
+                continue
+            what = "crc" if reason == "crc" else ("counter" if reason.startswith("counter") else reason)
+            for _ in range(new):
+                self.sup.on_e2e_error(nn, "crc" if what == "crc" else "counter")
+
+    # -- send --------------------------------------------------------------------------------------
+    def _send(self, msg: can.Message) -> None:
+        if self.listen_only:
+            return
+        msg.timestamp = time.time()
+        msg.is_rx = False
+        try:
+            self.bus.send(msg)
+        except can.CanError as exc:
+            self.send_errors += 1
+            if self.send_errors == 1 or self.send_errors % 1000 == 0:
+                raise BusError(f"cannot send {msg.arbitration_id:#05x} on the bus: {exc}") from None
+            return
+        self.frames_tx += 1
+        self._recent_tx.append((msg.arbitration_id, bytes(msg.data)))
+        if self.trace is not None:
+            self.trace(msg)
+
+    def send_cycle(self, pressures_kpa: object, cycle: int, host_time_us: int) -> None:
+        """The 5 HOST_TARGETS frames, then HOST_SYNC (nodes answer SYNC with their status)."""
+        for msg in self._targets.encode(pressures_kpa):
+            self._send(msg)
+        self.send_sync(cycle, host_time_us)
+
+    def send_sync(self, cycle: int, host_time_us: int) -> None:
+        self._send(self._sync.encode({"cycle": cycle & 0xFFFF, "host_time_us": host_time_us & 0xFFFFFFFF}))
+
+    def nmt(self, command: NmtCommand, node: int = 0, block: bool = False) -> bool:
+        """Send HOST_NMT unless one went out less than 50 ms ago (the DBC's minimum spacing); with
+        ``block`` wait out the spacing instead of skipping (shutdown must not lose ENTER_SAFE)."""
+        if not self._spaced("_last_nmt", NMT_MIN_INTERVAL_S, block):
+            return False
+        self._send(self._nmt.encode({"command": int(command), "node_id": int(node)}))
+        return True
+
+    def estop(self, reason: EstopReason, block: bool = False) -> bool:
+        if not self._spaced("_last_estop", ESTOP_MIN_INTERVAL_S, block):
+            return False
+        self._send(self._estop.encode({"reason": int(reason)}))
+        return True
+
+    def _spaced(self, attr: str, interval: float, block: bool) -> bool:
+        wait = getattr(self, attr) + interval - self.clock()
+        if wait > 0:
+            if not block:
+                return False
+            time.sleep(wait)
+        setattr(self, attr, self.clock())
+        return True
+
+    def rejected_by_reason(self) -> dict[str, int]:
+        return self.rx.rejected_by_reason()

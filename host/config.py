@@ -1,0 +1,91 @@
+"""Host configuration (``--config FILE``, TOML): controller gains and limits, supervision, logging.
+
+Every field has a default, so the file only lists what a bench or the real arm changes. Unknown fields
+are errors (a misspelt safety setting must not silently fall back to its default).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dbc.names import N_NODES
+from host.controller.config import ControllerConfig, parse_controller
+from host.errors import ConfigError
+from host.fields import Fields, read_toml
+from host.supervision import POLICIES, SupervisionConfig
+
+
+@dataclass(frozen=True)
+class LoggingConfig:
+    trace_format: str = "asc"  # asc | blf
+    rrd: bool = True
+    rrd_every: int = 5
+
+
+@dataclass(frozen=True)
+class HostConfig:
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
+    pose_timeout_s: float = 0.25
+    startup_pose_timeout_s: float = 5.0
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+    source: str = "(defaults)"
+
+
+def load_host_config(path: str | Path | None) -> HostConfig:
+    if path is None:
+        return HostConfig()
+    return parse_host_config(read_toml(path, "host config"), str(path))
+
+
+def parse_host_config(table: dict, source: str) -> HostConfig:
+    top = Fields(table, source)
+    top.reject_unknown(["controller", "supervision", "pose", "logging"])
+    ctl = parse_controller(top.sub("controller"))
+    s = top.sub("supervision")
+    s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s"])
+    d = SupervisionConfig()
+    nodes_raw = s.table.get("nodes", "all")
+    if nodes_raw == "all":
+        nodes = tuple(range(1, N_NODES + 1))
+    else:
+        if (
+            not isinstance(nodes_raw, list)
+            or not nodes_raw
+            or not all(
+                isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= N_NODES for n in nodes_raw
+            )
+        ):
+            raise s.fail("nodes", nodes_raw, f'"all" or a non-empty array of node numbers 1..{N_NODES}')
+        if len(set(nodes_raw)) != len(nodes_raw):
+            raise s.fail("nodes", nodes_raw, "node numbers without duplicates")
+        nodes = tuple(sorted(nodes_raw))
+    sup = SupervisionConfig(
+        nodes=nodes,
+        lost_after_cycles=s.integer("lost_after_cycles", d.lost_after_cycles, lo=1, hi=1000),
+        policy=s.string("policy", d.policy, choices=POLICIES),
+        max_e2e_errors=s.integer("max_e2e_errors", d.max_e2e_errors, lo=1),
+        startup_timeout_s=s.number("startup_timeout_s", d.startup_timeout_s, lo=0.0, lo_open=True),
+    )
+    pose = top.sub("pose")
+    pose.reject_unknown(["timeout_s", "startup_timeout_s"])
+    lg = top.sub("logging")
+    lg.reject_unknown(["trace_format", "rrd", "rrd_every"])
+    cfg = HostConfig(
+        controller=ctl,
+        supervision=sup,
+        pose_timeout_s=pose.number("timeout_s", HostConfig.pose_timeout_s, lo=0.0, lo_open=True),
+        startup_pose_timeout_s=pose.number(
+            "startup_timeout_s", HostConfig.startup_pose_timeout_s, lo=0.0, lo_open=True
+        ),
+        logging=LoggingConfig(
+            trace_format=lg.string("trace_format", "asc", choices=["asc", "blf"]),
+            rrd=lg.boolean("rrd", True),
+            rrd_every=lg.integer("rrd_every", 5, lo=1),
+        ),
+        source=source,
+    )
+    if cfg.pose_timeout_s < 0.0:
+        raise ConfigError(f"{source}: pose.timeout_s must be positive")
+    return cfg

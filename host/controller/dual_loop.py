@@ -1,0 +1,70 @@
+"""The paper's low-level dual loop, per antagonistic pair r (muscles 2r "+" leading, 2r+1 "-" trailing).
+
+    d_r = PID_q(q_d - q)                          differential pressure (angle loop)
+    c_r = PID_E((E_d - E) / (V+ + V-))            common-mode pressure (energy loop)
+    p+  = ff+ + c + d,   p- = ff- + c - d         ff = model equilibrium pressures at q_d
+
+Why the energy error is divided by the pair's volume: dE/dc = V+ + V-, so the quotient is the
+common-mode pressure error in Pa and one dimensionless gain set works for every joint size.
+Why the common mode yields first at a bound: the differential sets the angle; when both cannot fit in
+[p_min, p_max], the common mode (stiffness) is shifted so the pair keeps its differential.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from host.controller.pid import PidGains, VectorPid
+
+
+@dataclass(frozen=True)
+class DualLoopGains:
+    angle: PidGains  # Pa per rad
+    energy: PidGains  # Pa per Pa (dimensionless)
+
+
+@dataclass
+class PairCommand:
+    p_plus: np.ndarray  # (n,) Pa
+    p_minus: np.ndarray  # (n,) Pa
+    differential: np.ndarray  # d (n,)
+    common: np.ndarray  # c (n,)
+
+
+class DualLoop:
+    def __init__(self, gains: DualLoopGains, n_pairs: int, p_min: np.ndarray, p_max: np.ndarray) -> None:
+        self.angle = VectorPid(gains.angle, n_pairs)
+        self.energy = VectorPid(gains.energy, n_pairs)
+        self.p_min_plus, self.p_min_minus = np.asarray(p_min, float)[0::2], np.asarray(p_min, float)[1::2]
+        self.p_max_plus, self.p_max_minus = np.asarray(p_max, float)[0::2], np.asarray(p_max, float)[1::2]
+
+    def reset(self) -> None:
+        self.angle.reset()
+        self.energy.reset()
+
+    def step(
+        self,
+        q_d: np.ndarray,
+        q: np.ndarray,
+        e_d: np.ndarray,
+        e: np.ndarray,
+        volume_pair: np.ndarray,
+        ff_plus: np.ndarray,
+        ff_minus: np.ndarray,
+        dt: float,
+        integrate: bool = True,
+    ) -> PairCommand:
+        d = self.angle.step(q_d - q, q, dt, integrate)
+        e_norm = e / volume_pair
+        c = self.energy.step(e_d / volume_pair - e_norm, e_norm, dt, integrate)
+        a = ff_plus + d
+        b = ff_minus - d
+        c_lo = np.maximum(self.p_min_plus - a, self.p_min_minus - b)
+        c_hi = np.minimum(self.p_max_plus - a, self.p_max_minus - b)
+        c_fit = np.clip(c, c_lo, c_hi)
+        c = np.where(c_lo <= c_hi, c_fit, c)
+        p_plus = np.clip(a + c, self.p_min_plus, self.p_max_plus)
+        p_minus = np.clip(b + c, self.p_min_minus, self.p_max_minus)
+        return PairCommand(p_plus, p_minus, d, c)

@@ -1,0 +1,45 @@
+"""The run folder layout, in one place so tools and docs agree on file names."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from host.errors import UmarmError
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    root: Path
+
+    @classmethod
+    def create(cls, out: str | None) -> RunFolder:
+        root = Path(out) if out else Path("runs") / time.strftime("host-%Y%m%d-%H%M%S")
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UmarmError(
+                f"--out {str(root)!r}: cannot create the run folder: {exc.strerror or exc}"
+            ) from None
+        return cls(root)
+
+    @property
+    def can_trace(self) -> Path:
+        return self.root / "can_trace.asc"
+
+    @property
+    def state_log(self) -> Path:
+        return self.root / "state.csv"
+
+    @property
+    def events_log(self) -> Path:
+        return self.root / "events.log"
+
+    @property
+    def recording(self) -> Path:
+        return self.root / "run.rrd"
+
+    @property
+    def summary(self) -> Path:
+        return self.root / "summary.json"

@@ -1,0 +1,144 @@
+"""Timing of the per-cycle work, for ``umarm perf``: the controller step, the model, the CAN codec.
+
+The controller runs the paper's figure-8 task closed on a cheap stand-in plant (pressures follow the
+targets with a first-order lag, joints follow the reference with a lag) so every branch of the step
+(IK, IC with barrier and null space, both PID loops, the bounds) executes as in a run; the plant
+itself is not timed. Figures are wall-clock percentiles on this machine, printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+
+from host.controller.config import ControllerConfig
+from host.controller.core import Controller, Measurement
+from host.controller.ic import ic_step
+from host.controller.ik import ik_step
+from host.controller.reference_model import evaluate_reference
+from host.model.arm import ArmModel
+from host.tasks.compliance import vec
+from host.tasks.spec import load_task
+
+
+def _pct(a: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(a), q))
+
+
+def measure(
+    arm: ArmModel, iterations: int = 3000, rate_hz: float = 150.0, warmup: int = 100
+) -> dict[str, object]:
+    task = load_task("figure8")
+    cfg = ControllerConfig()
+    ctl = Controller(arm, task, cfg, rate_hz)
+    q, p = arm.default_state()
+    dt = 1.0 / rate_hz
+    a_p = dt / 0.05
+    a_q = dt / 0.1
+    step_us: list[float] = []
+    clock = time.perf_counter_ns
+    for k in range(warmup + iterations):
+        t0 = clock()
+        out = ctl.step(Measurement(q, p), k * dt)
+        t1 = clock()
+        if k >= warmup:
+            step_us.append((t1 - t0) / 1e3)
+        p = p + a_p * (out.p_cmd - p)
+        q = q + a_q * (out.q_d - q)
+
+    # Components at a representative state.
+    ref = ctl.ref
+    C_d, w, _ = task.c_d(10.0)
+    x_d = ref.tip + 0.001
+
+    def timed(f, n: int = 500) -> float:
+        samples = []
+        for _ in range(n):
+            t0 = clock()
+            f()
+            samples.append((clock() - t0) / 1e3)
+        return float(np.median(samples))
+
+    q_r, u_r = ref.q, ref.u
+    p_full = np.clip(ref.p, arm.p_min, arm.p_max)
+    comp = {
+        "model_eval_us_median": timed(lambda: arm.evaluate(q_r, p_full)),
+        "reference_eval_us_median": timed(lambda: evaluate_reference(arm, q_r, u_r)),
+        "ik_step_us_median": timed(
+            lambda: ik_step(
+                q_r, ref.tip, ref.J, x_d, arm.q_min, arm.q_max, cfg.ik, ctl.q_neutral, np.ones(12)
+            )
+        ),
+        "ic_step_us_median": timed(
+            lambda: ic_step(
+                u_r,
+                ref.c_vec,
+                vec(C_d),
+                w,
+                ref.J_c,
+                ref.T_pairs,
+                ref.t_offset,
+                ref.volumes,
+                ctl.p_lo,
+                ctl.p_hi,
+                cfg.ic,
+            )
+        ),
+        "measured_compliance_us_median": timed(lambda: arm.task_compliance(q_r, p_full)),
+        "diagnose_us_median": timed(lambda: ctl.diagnose(out, Measurement(q, p))),
+    }
+    comp.update(_codec_timing(timed))
+    return {
+        "controller_step_us_p50": _pct(step_us, 50),
+        "controller_step_us_p99": _pct(step_us, 99),
+        "controller_step_us_max": float(np.max(step_us)),
+        "controller_step_goal_p99_us": 1000.0,
+        "controller_step_meets_goal": _pct(step_us, 99) <= 1000.0,
+        **comp,
+        "iterations": iterations,
+        "rate_hz": rate_hz,
+        "arm": arm.morph.name,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "note": (
+            "controller step = IK + IC + dual-loop PID for 12 axes incl. one fused model evaluation; the "
+            "measured-state diagnostics (tip, C_x for logs) run after the send and are timed separately"
+        ),
+    }
+
+
+def _codec_timing(timed) -> dict[str, float]:
+    """Per-cycle CAN work: encoding 5 targets + SYNC, checking and decoding 24 status frames."""
+    from dbc.names import SYNC, status_name
+    from dbc.protocol import load_protocol
+
+    proto = load_protocol()
+    tx = proto.targets_sender()
+    sync = proto.sender(SYNC)
+    kpa = np.linspace(50.0, 350.0, 24)
+    senders = [proto.sender(status_name(nn)) for nn in range(1, 25)]
+
+    def encode() -> None:
+        tx.encode(kpa)
+        sync.encode({"cycle": 1, "host_time_us": 1})
+
+    rx = proto.receiver()
+    frames: list = []
+
+    def refill() -> None:
+        frames.clear()
+        for s in senders:
+            frames.append(s.encode({"pressure": 100.0, "valve_cmd": 0.0, "state": 2, "fault": 0}))
+
+    def decode() -> None:
+        refill()
+        for m in frames:
+            rx.receive(m)
+
+    refill_us = timed(refill, 200)
+    return {
+        "can_encode_cycle_us_median": timed(encode, 500),
+        "can_decode_24_status_us_median": max(timed(decode, 200) - refill_us, 0.0),
+    }

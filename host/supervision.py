@@ -1,0 +1,208 @@
+"""Node supervision: liveness, state, faults and E2E health of the 24 valve nodes, and what to do about it.
+
+Pure bookkeeping (no bus): :mod:`host.can_io` feeds it decoded frames, the app asks it once per cycle
+for a verdict. Keeping it bus-free lets the tests drive it with scripted cycles and lets ``umarm monitor``
+and ``--listen-only`` reuse the same counters the controller acts on.
+
+Liveness is counted in host cycles, not seconds: "silent for 3 cycles" means three consecutive host
+cycles ended without a valid status frame from that node (the status period equals the cycle period).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dbc.names import N_NODES, EstopReason, NodeState
+
+POLICIES = ("hold-others", "go-safe")
+
+
+@dataclass(frozen=True)
+class SupervisionConfig:
+    nodes: tuple[int, ...] = tuple(range(1, N_NODES + 1))  # node numbers (1..24) that must be present
+    lost_after_cycles: int = 3
+    policy: str = "go-safe"  # on a lost or faulted node
+    max_e2e_errors: int = 10  # per node, cumulative, before it counts as faulted
+    startup_timeout_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the operator should see in the log (and the summary)."""
+
+    t_s: float
+    node: int | None
+    kind: str  # lost | recovered | fault | state | e2e | emcy
+    detail: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    safe_stop: bool
+    reason: EstopReason | None = None
+    cause: str = ""
+
+
+class NodeSupervisor:
+    """Per-node counters as arrays indexed by node number - 1 (= muscle index)."""
+
+    def __init__(self, config: SupervisionConfig, period_s: float = 1.0 / 150.0) -> None:
+        self.cfg = config
+        self.period_s = period_s
+        n = N_NODES
+        self.required = np.zeros(n, bool)
+        self.required[np.asarray(config.nodes, int) - 1] = True
+        self.cycle = 0
+        self.last_status_cycle = np.full(n, -(10**9), np.int64)
+        self.last_status_t = np.full(n, -np.inf)
+        self.state = np.full(n, -1, np.int64)  # -1: never heard
+        self.fault = np.zeros(n, bool)
+        self.fault_flags = np.zeros(n, np.int64)
+        self.pressure_pa = np.full(n, np.nan)
+        self.valve_cmd = np.zeros(n)
+        self.status_frames = np.zeros(n, np.int64)
+        self.heartbeats = np.zeros(n, np.int64)
+        self.e2e_errors = np.zeros(n, np.int64)  # CRC failures
+        self.counter_errors = np.zeros(n, np.int64)  # alive-counter gaps/repeats
+        self.emcy_frames = np.zeros(n, np.int64)
+        self.lost = np.zeros(n, bool)
+        self.events: list[Event] = []
+        self._t = 0.0
+        self._new_events: list[Event] = []
+
+    # -- feeding -----------------------------------------------------------------------------------
+    def _event(self, node: int | None, kind: str, detail: str) -> None:
+        ev = Event(self._t, node, kind, detail)
+        self.events.append(ev)
+        self._new_events.append(ev)
+
+    def on_status(self, nn: int, pressure_pa: float, valve_cmd: float, state: int, fault: bool) -> None:
+        k = nn - 1
+        self.last_status_cycle[k] = self.cycle
+        self.status_frames[k] += 1
+        self.pressure_pa[k] = pressure_pa
+        self.valve_cmd[k] = valve_cmd
+        self._set_state(nn, state)
+        if fault and not self.fault[k]:
+            # Informational: the flag also covers target_clamped, watchdog_hold and e2e_errors; the
+            # serious faults show as state FAULT or SAFE, which the verdict acts on.
+            self._event(nn, "fault", "status frame reports a fault flag set")
+        self.fault[k] = bool(fault)
+
+    def on_heartbeat(self, nn: int, state: int, fault_flags: int) -> None:
+        k = nn - 1
+        self.heartbeats[k] += 1
+        self.fault_flags[k] = fault_flags
+        self._set_state(nn, state)
+
+    def on_emcy(self, nn: int, error_code: int, fault_flags: int) -> None:
+        self.emcy_frames[nn - 1] += 1
+        self.fault_flags[nn - 1] = fault_flags
+        self._event(nn, "emcy", f"error_code={error_code} fault_flags=0x{fault_flags:02x}")
+
+    def on_e2e_error(self, nn: int, kind: str) -> None:
+        """kind: 'crc' (frame discarded) or 'counter' (alive counter skipped or repeated)."""
+        k = nn - 1
+        if kind == "crc":
+            self.e2e_errors[k] += 1
+        else:
+            self.counter_errors[k] += 1
+        if self.e2e_errors[k] + self.counter_errors[k] in (1, self.cfg.max_e2e_errors):
+            self._event(
+                nn, "e2e", f"{kind} error (crc {self.e2e_errors[k]}, counter {self.counter_errors[k]})"
+            )
+
+    def _set_state(self, nn: int, state: int) -> None:
+        k = nn - 1
+        if state != self.state[k]:
+            old = "never heard" if self.state[k] < 0 else _state_name(int(self.state[k]))
+            self._event(nn, "state", f"{old} -> {_state_name(state)}")
+            self.state[k] = state
+
+    # -- per cycle ---------------------------------------------------------------------------------
+    def end_cycle(self, t_s: float, running: bool = True) -> Verdict:
+        """Close one host cycle (``t_s``: a monotonic time in s): mark silent nodes lost, decide.
+
+        Silent = no status in the last ``lost_after_cycles`` host cycles AND for that many periods. Both,
+        because either alone blames the node for the host: a late host runs cycles back to back (no
+        time for the node to answer), a host that skipped cycles sent no SYNC (nothing to answer).
+        """
+        self._t = t_s
+        self.last_status_t[self.last_status_cycle == self.cycle] = t_s
+        n = self.cfg.lost_after_cycles
+        # Only a node that was heard can fall silent; start-up waits for the others by state.
+        silent = (
+            ((self.cycle - self.last_status_cycle) >= n)
+            & ((t_s - self.last_status_t) >= (n - 0.5) * self.period_s)
+            & (self.status_frames > 0)
+        )
+        newly_lost = silent & ~self.lost & self.required
+        recovered = ~silent & self.lost
+        for k in np.flatnonzero(newly_lost):
+            self._event(int(k) + 1, "lost", f"no status for {self.cfg.lost_after_cycles} cycles")
+        for k in np.flatnonzero(recovered):
+            self._event(int(k) + 1, "recovered", "status frames again")
+        self.lost = (self.lost | newly_lost) & ~recovered
+        self.cycle += 1
+        if not running:
+            return Verdict(False)
+        bad = self.required & (
+            self.lost
+            | (self.state == NodeState.FAULT)
+            | (self.state == NodeState.SAFE)
+            | (self.e2e_errors >= self.cfg.max_e2e_errors)
+        )
+        if bad.any() and self.cfg.policy == "go-safe":
+            nodes = ", ".join(f"VALVE_{k + 1:02d}" for k in np.flatnonzero(bad))
+            reason = EstopReason.COMM_LOSS if (self.lost & self.required).any() else EstopReason.SUPERVISION
+            return Verdict(True, reason, f"policy go-safe: node(s) {nodes} lost, faulted or safe")
+        if bad[self.required].all():
+            return Verdict(True, EstopReason.COMM_LOSS, "every configured node is lost or faulted")
+        return Verdict(False)
+
+    def take_events(self) -> list[Event]:
+        out, self._new_events = self._new_events, []
+        return out
+
+    # -- queries -----------------------------------------------------------------------------------
+    def operational(self) -> np.ndarray:
+        return self.state == NodeState.OPERATIONAL
+
+    def all_required_operational(self) -> bool:
+        return bool((self.operational() | ~self.required).all())
+
+    def missing_required(self) -> list[int]:
+        return [int(k) + 1 for k in np.flatnonzero(self.required & ~self.operational())]
+
+    def usable(self) -> np.ndarray:
+        """Nodes whose measured pressure the controller may trust this cycle."""
+        return ~self.lost & ~np.isnan(self.pressure_pa)
+
+    def table(self) -> list[dict[str, object]]:
+        """One row per node, for the monitor and summary.json."""
+        return [
+            {
+                "node": k + 1,
+                "state": "-" if self.state[k] < 0 else _state_name(int(self.state[k])),
+                "pressure_kpa": None
+                if np.isnan(self.pressure_pa[k])
+                else round(float(self.pressure_pa[k]) / 1e3, 1),
+                "status_frames": int(self.status_frames[k]),
+                "heartbeats": int(self.heartbeats[k]),
+                "crc_errors": int(self.e2e_errors[k]),
+                "counter_errors": int(self.counter_errors[k]),
+                "emcy": int(self.emcy_frames[k]),
+                "fault_flags": int(self.fault_flags[k]),
+                "lost": bool(self.lost[k]),
+            }
+            for k in range(N_NODES)
+        ]
+
+
+def _state_name(state: int) -> str:
+    try:
+        return NodeState(state).name
+    except ValueError:
+        return f"UNKNOWN({state})"

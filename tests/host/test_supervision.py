@@ -1,0 +1,195 @@
+"""Supervision without the controller: scripted node frames, encoded through dbc.protocol, on a
+python-can virtual bus into the host's TxRx; and the pure per-cycle verdict logic."""
+
+from __future__ import annotations
+
+import itertools
+
+import can
+import pytest
+
+from dbc.names import EstopReason, NodeState, heartbeat_name, status_name
+from dbc.protocol import load_protocol
+from host.can_io import BusError, BusSpec, TxRx, open_bus
+from host.supervision import NodeSupervisor, SupervisionConfig
+
+PROTO = load_protocol()
+_channels = itertools.count()
+
+
+class ScriptedNodes:
+    """24 nodes' status/heartbeat frames, each node with its own senders (its own alive counters)."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.status = {nn: PROTO.sender(status_name(nn)) for nn in range(1, 25)}
+        self.heartbeat = {nn: PROTO.sender(heartbeat_name(nn)) for nn in range(1, 25)}
+
+    def cycle(
+        self, silent: set[int] = frozenset(), state: int = NodeState.OPERATIONAL, kpa: float = 120.0
+    ) -> None:
+        for nn in range(1, 25):
+            if nn in silent:
+                continue
+            self.bus.send(
+                self.status[nn].encode({"pressure": kpa, "valve_cmd": 0.0, "state": int(state), "fault": 0})
+            )
+
+
+@pytest.fixture
+def buses():
+    ch = f"sup-{next(_channels)}"
+    host_bus = can.Bus(interface="virtual", channel=ch)
+    node_bus = can.Bus(interface="virtual", channel=ch)
+    yield host_bus, node_bus
+    host_bus.shutdown()
+    node_bus.shutdown()
+
+
+def make(host_bus, policy: str = "go-safe", nodes=tuple(range(1, 25))):
+    sup = NodeSupervisor(SupervisionConfig(nodes=tuple(nodes), policy=policy))
+    return sup, TxRx(host_bus, PROTO, sup)
+
+
+def test_silent_node_is_lost_after_exactly_three_cycles(buses) -> None:
+    host_bus, node_bus = buses
+    sup, io = make(host_bus)
+    nodes = ScriptedNodes(node_bus)
+    for k in range(5):
+        nodes.cycle()
+        io.poll()
+        assert not sup.end_cycle(k * 0.0067).safe_stop
+    assert sup.pressure_pa[0] == pytest.approx(120e3)
+    verdicts = []
+    for k in range(5, 9):
+        nodes.cycle(silent={7})
+        io.poll()
+        verdicts.append(sup.end_cycle(k * 0.0067))
+    # silent in cycles 5, 6, 7: lost when cycle 7 closes, not earlier
+    assert [v.safe_stop for v in verdicts] == [False, False, True, True]
+    assert sup.lost.tolist() == [n == 7 for n in range(1, 25)]
+    assert verdicts[2].reason == EstopReason.COMM_LOSS
+    assert "VALVE_07" in verdicts[2].cause
+    assert [e.kind for e in sup.take_events() if e.node == 7] == ["state", "lost"]
+
+
+def test_hold_others_keeps_running_and_recovers(buses) -> None:
+    host_bus, node_bus = buses
+    sup, io = make(host_bus, policy="hold-others")
+    nodes = ScriptedNodes(node_bus)
+    for k in range(10):
+        nodes.cycle(silent={3} if 2 <= k < 7 else set())
+        io.poll()
+        assert not sup.end_cycle(k * 0.0067).safe_stop
+        if k == 6:
+            assert sup.lost[2] and not sup.usable()[2] and sup.usable()[3]
+    assert not sup.lost.any()
+    kinds = [e.kind for e in sup.events if e.node == 3]
+    assert kinds[-2:] == ["lost", "recovered"]
+
+
+def test_unconfigured_node_is_ignored(buses) -> None:
+    host_bus, node_bus = buses
+    sup, io = make(host_bus, nodes=range(1, 13))
+    nodes = ScriptedNodes(node_bus)
+    for k in range(6):
+        nodes.cycle(silent={20} if k >= 2 else set())
+        io.poll()
+        assert not sup.end_cycle(k * 0.0067).safe_stop
+
+
+def test_node_in_safe_state_stops_under_go_safe(buses) -> None:
+    host_bus, node_bus = buses
+    sup, io = make(host_bus)
+    nodes = ScriptedNodes(node_bus)
+    nodes.cycle()
+    io.poll()
+    assert not sup.end_cycle(0.0).safe_stop
+    node_bus.send(
+        PROTO.sender(heartbeat_name(5), alive=1).encode({"state": int(NodeState.SAFE), "fault_flags": 1 << 3})
+    )
+    io.poll()
+    v = sup.end_cycle(0.0067)
+    assert v.safe_stop and v.reason == EstopReason.SUPERVISION and "VALVE_05" in v.cause
+
+
+def test_e2e_errors_are_counted_per_node(buses) -> None:
+    host_bus, node_bus = buses
+    sup, io = make(host_bus)
+    nodes = ScriptedNodes(node_bus)
+    nodes.cycle()
+    good = nodes.status[9].encode({"pressure": 50.0, "valve_cmd": 0.0, "state": 2, "fault": 0})
+    corrupted = bytearray(good.data)
+    corrupted[2] ^= 0x10  # a flipped bit on the wire: CRC fails
+    node_bus.send(can.Message(arbitration_id=good.arbitration_id, data=corrupted, is_extended_id=False))
+    io.poll()
+    sup.end_cycle(0.0)
+    assert sup.e2e_errors[8] == 1
+    assert sup.pressure_pa[8] == pytest.approx(120e3)  # the corrupted frame was not believed
+    node_bus.send(good)  # the intact frame is fresh
+    node_bus.send(good)  # a replay of it is a counter repeat
+    io.poll()
+    assert sup.pressure_pa[8] == pytest.approx(50e3)
+    assert sup.counter_errors[8] == 1
+    assert sup.e2e_errors.sum() == 1 and sup.counter_errors.sum() == 1
+
+
+def test_host_frames_are_encoded_through_the_dbc(buses) -> None:
+    host_bus, node_bus = buses
+    _sup, io = make(host_bus)
+    io.send_cycle([100.0] * 24, cycle=7, host_time_us=1234)
+    rx = PROTO.receiver()
+    got = [rx.receive(node_bus.recv(timeout=1.0)) for _ in range(6)]
+    assert [f.name for f in got] == [f"HOST_TARGETS_{k}" for k in range(1, 6)] + ["HOST_SYNC"]
+    assert got[0].signals["target_a"] == pytest.approx(100.0)
+    assert got[-1].signals["cycle"] == 7
+    assert rx.rejected_total == 0
+
+
+def test_listen_only_sends_nothing(buses) -> None:
+    host_bus, node_bus = buses
+    sup = NodeSupervisor(SupervisionConfig())
+    io = TxRx(host_bus, PROTO, sup, listen_only=True)
+    io.send_cycle([100.0] * 24, 1, 1)
+    io.nmt(1, 0, block=True)
+    assert node_bus.recv(timeout=0.05) is None
+    assert io.frames_tx == 0
+
+
+@pytest.mark.parametrize(
+    ("spec", "needle"),
+    [
+        ("", "INTERFACE"),
+        ("nosuchcan:can0", "unknown python-can interface 'nosuchcan'"),
+    ],
+)
+def test_bad_bus_spec(spec: str, needle: str) -> None:
+    with pytest.raises(BusError, match=needle):
+        BusSpec.parse(spec)
+
+
+def test_bus_that_cannot_open() -> None:
+    with pytest.raises(BusError, match="cannot open the bus"):
+        open_bus("socketcan:nosuchdev0")
+
+
+def test_host_lateness_is_not_blamed_on_the_node() -> None:
+    """Silence needs both 3 host cycles and 3 periods: bunched late cycles (no time to answer) and
+    skipped cycles (no SYNC sent) alone do not make a node lost."""
+    period = 1.0 / 150.0
+    sup = NodeSupervisor(SupervisionConfig(policy="go-safe"), period_s=period)
+    for nn in range(1, 25):
+        sup.on_status(nn, 100e3, 0.0, int(NodeState.OPERATIONAL), False)
+    assert not sup.end_cycle(0.0).safe_stop
+    for _ in range(4):  # four cycles run back to back 1 ms apart (the host woke up late)
+        assert not sup.end_cycle(0.001).safe_stop
+    assert not sup.lost.any()
+    sup2 = NodeSupervisor(SupervisionConfig(policy="go-safe"), period_s=period)
+    for nn in range(1, 25):
+        sup2.on_status(nn, 100e3, 0.0, int(NodeState.OPERATIONAL), False)
+    sup2.end_cycle(0.0)
+    assert not sup2.end_cycle(10 * period).safe_stop  # one cycle after a long stall of the host
+    v = None
+    for k in range(2, 4):
+        v = sup2.end_cycle((10 + k) * period)
+    assert v is not None and v.safe_stop and sup2.lost.all()  # three real silent cycles: lost

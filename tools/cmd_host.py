@@ -1,0 +1,92 @@
+"""``umarm host``: the deployable real-time controller.
+
+    umarm host --bus socketcan:can0 --pose udp://127.0.0.1:47120 --arm baseline --task figure8
+    umarm host --bus virtual:bench --listen-only --duration 5
+
+Everything user-fixable (task, config, arm, bus, pose address, DBC) is checked before the bus sees a
+frame and reported as one line, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from host.scheduler import MAX_RATE_HZ
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--bus",
+        required=True,
+        help="INTERFACE[:CHANNEL], e.g. socketcan:can0, virtual:bench, udp_multicast:239.74.0.1",
+    )
+    p.add_argument("--pose", help="mocap stream, udp://127.0.0.1:PORT (required unless --listen-only)")
+    p.add_argument("--arm", help="arm morphology: a built-in name (baseline, s_curve) or a TOML path")
+    p.add_argument("--task", help="task TOML path or shipped task name (figure8, whiteboard, key_insertion)")
+    p.add_argument("--config", help="host configuration TOML (gains, limits, supervision, logging)")
+    p.add_argument(
+        "--rate-hz", type=float, default=150.0, help=f"control rate, up to {MAX_RATE_HZ:g} Hz (default 150)"
+    )
+    p.add_argument("--out", help="run folder (default runs/host-YYYYmmdd-HHMMSS)")
+    p.add_argument("--dbc", help="DBC file (default: the packaged dbc/umarm.dbc)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        help="stop after this many seconds (default: the task's length; listen-only: until SIGINT)",
+    )
+    p.add_argument("--listen-only", action="store_true", help="decode and check the bus, send nothing")
+
+
+def run(args: argparse.Namespace) -> int:
+    from dbc.protocol import load_protocol
+    from host.app import HostApp
+    from host.can_io import open_bus
+    from host.config import load_host_config
+    from host.errors import UmarmError
+    from host.logging.run_folder import RunFolder
+    from host.model.arm import load_arm
+    from host.pose_source import PoseSource
+    from host.tasks.spec import load_task, parse_task
+
+    if not (0.0 < args.rate_hz <= MAX_RATE_HZ):
+        raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
+    if args.duration is not None and args.duration <= 0:
+        raise UmarmError(f"--duration {args.duration:g}: expected a positive number of seconds")
+    if not args.listen_only:
+        missing = [f"--{n}" for n in ("pose", "arm", "task") if getattr(args, n) is None]
+        if missing:
+            raise UmarmError(f"missing {', '.join(missing)} (only --listen-only runs without them)")
+    cfg = load_host_config(args.config)
+    proto = load_protocol(args.dbc)
+    arm = load_arm(args.arm or "baseline")
+    task = (
+        load_task(args.task)
+        if args.task
+        else parse_task({"trajectory": {"kind": "hold", "duration_s": 1e9}}, "(listen-only)")
+    )
+    folder = RunFolder.create(args.out)
+    pose = PoseSource(args.pose) if args.pose else None
+    bus = None
+    try:
+        bus = open_bus(args.bus, proto.bitrate)
+        app = HostApp(
+            arm,
+            task,
+            cfg,
+            bus,
+            proto,
+            pose,
+            args.rate_hz,
+            folder,
+            listen_only=args.listen_only,
+            duration_s=args.duration,
+        )
+        code = app.run()
+        stop = app.stop
+        print(f"umarm host: {stop.cause if stop else 'stopped'}; run folder {folder.root}")
+        return code
+    finally:
+        if pose is not None:
+            pose.close()
+        if bus is not None:
+            bus.shutdown()
