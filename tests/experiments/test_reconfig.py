@@ -1,0 +1,82 @@
+"""Reconfiguration study (paper Fig. 8): the straight stack is singular at rest, the S-curve is not."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.reconfig import SWEEP_RAD, isotropy_study, sample_workspace
+from host.model import load_arm
+from tools.cli import main
+
+
+@pytest.fixture(scope="module")
+def cli_json() -> dict:
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["reconfig", "--json"]) == 0
+    return json.loads(buf.getvalue())
+
+
+def test_json_has_both_arms_with_the_issue_keys(cli_json: dict) -> None:
+    for name in ("baseline", "s_curve"):
+        rep = cli_json[name]
+        assert len(rep["principal_stiffness_N_per_m"]) == 3
+        assert len(rep["pressures_kPa"]) == 24
+        assert 0.0 <= rep["isotropy"] <= 1.0
+    assert cli_json["goals"]["met"] is True
+
+
+def test_baseline_is_singular_and_s_curve_near_isotropic(cli_json: dict) -> None:
+    base, s = cli_json["baseline"], cli_json["s_curve"]
+    assert base["isotropy"] < 0.05
+    assert base["principal_stiffness_N_per_m"][0] is None  # zero compliance along the arm axis
+    assert s["isotropy"] >= 0.85
+    k = np.array(s["principal_stiffness_N_per_m"], float)
+    assert np.all(np.isfinite(k)) and np.all(k > 0)
+    # stiffness = 1 / compliance, stiffest first
+    c = np.array(s["principal_compliance_m_per_N"])
+    assert k == pytest.approx(1.0 / c)
+    assert list(k) == sorted(k, reverse=True)
+
+
+@pytest.mark.parametrize("name", ["baseline", "s_curve"])
+def test_pressures_hold_q0_without_gravity_and_respect_limits(name: str) -> None:
+    arm = load_arm(name)
+    st = isotropy_study(arm)
+    assert np.all(st.p >= arm.p_min - 1e-6) and np.all(st.p <= arm.p_max + 1e-6)
+    # independent check through the model: q = 0 is a gravity-free equilibrium at these pressures
+    assert np.max(np.abs(arm.torque_residual(np.zeros(12), st.p, gravity=False))) < 1e-8
+    # and the reported isotropy is the actuator-only compliance's
+    w = np.linalg.eigvalsh(arm.task_compliance(np.zeros(12), st.p, gravity=False))
+    assert st.isotropy == pytest.approx(max(w[0], 0.0) / w[-1], abs=1e-9)
+
+
+def test_workspace_samples_stay_in_the_sweep_and_sections_are_slabs() -> None:
+    arm = load_arm("baseline")
+    ws = sample_workspace(arm, 400, np.random.default_rng(1), half_width_m=0.05)
+    reach = np.linalg.norm(ws.tips - arm.morph.base_position_m, axis=1)
+    assert reach.max() <= 1.0 + 1e-9  # never longer than the straight arm
+    xz = ws.section("xz")
+    near = np.abs(ws.tips[:, 1] - ws.center[1]) <= 0.05
+    assert len(xz) == int(near.sum()) > 0
+    assert pytest.approx(np.deg2rad(40.0)) == SWEEP_RAD
+
+
+def test_plot_writes_png(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reconfig", "--plot", str(tmp_path), "--samples", "200"]) == 0
+    assert (tmp_path / "reconfig.png").stat().st_size > 10_000
+    assert "isotropy" in capsys.readouterr().out
+
+
+def test_bad_samples_is_one_line_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reconfig", "--samples", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--samples" in err and "\n" not in err
+    assert main(["reconfig", "--seed", "-1"]) == 2
+    assert "--seed" in capsys.readouterr().err

@@ -1,0 +1,150 @@
+"""``umarm reconfig``: the paper's reconfiguration study (Fig. 8), baseline vs S-curve at q = 0.
+
+Prints, per arm, the most isotropic gravity-free-equilibrium pressures, the isotropy and the
+principal stiffnesses; ``--plot DIR`` writes ``reconfig.png`` (rows: arms; columns: resting skeleton,
+tip-compliance ellipsoid, front x-z and side y-z workspace sections). The numbers come from
+``experiments.reconfig``; this module parses, prints and draws.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments.reconfig import IsotropyStudy, Workspace, isotropy_study, sample_workspace
+from host.errors import UmarmError
+from host.model import ArmModel, load_arm
+
+ARMS = ("baseline", "s_curve")
+GOALS = {"baseline_isotropy_max": 0.05, "s_curve_isotropy_min": 0.85}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    parser.add_argument("--plot", metavar="DIR",
+                        help="write reconfig.png (skeleton, ellipsoid, sections) here")
+    parser.add_argument("--samples", type=int, default=8000,
+                        help="random postures per arm for the workspace sections (default 8000)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (optimiser starts, workspace)")
+
+
+def _report(study: IsotropyStudy) -> dict[str, object]:
+    return {
+        "isotropy": study.isotropy,
+        "principal_stiffness_N_per_m": study.principal_stiffness,
+        "principal_compliance_m_per_N": study.principal_compliance.tolist(),
+        "pressures_kPa": (study.p / 1e3).tolist(),
+        "energy_J": study.energy_J,
+        "equilibrium_residual_Nm": study.residual_Nm,
+    }
+
+
+def _stiff_text(k: list[float | None]) -> str:
+    return ", ".join("inf (singular)" if x is None else f"{x:.2f}" for x in k)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.samples < 100:
+        raise UmarmError(f"--samples {args.samples}: expected at least 100 postures")
+    if args.seed < 0:
+        raise UmarmError(f"--seed {args.seed}: expected a non-negative integer")
+    t0 = time.perf_counter()
+    arms = {name: load_arm(name) for name in ARMS}
+    studies = {name: isotropy_study(arm, args.seed) for name, arm in arms.items()}
+    t_iso = time.perf_counter() - t0
+    out: dict[str, object] = {name: _report(st) for name, st in studies.items()}
+    out["goals"] = {
+        "baseline_isotropy_max": GOALS["baseline_isotropy_max"],
+        "s_curve_isotropy_min": GOALS["s_curve_isotropy_min"],
+        "met": bool(studies["baseline"].isotropy <= GOALS["baseline_isotropy_max"]
+                    and studies["s_curve"].isotropy >= GOALS["s_curve_isotropy_min"]),
+    }
+    out["isotropy_solve_s"] = t_iso
+    if args.plot:
+        rng = np.random.default_rng(args.seed)
+        spaces = {name: sample_workspace(arm, args.samples, rng) for name, arm in arms.items()}
+        out["plot"] = str(_plot(Path(args.plot), arms, studies, spaces))
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    for name, st in studies.items():
+        print(f"{name}: isotropy {st.isotropy:.3f}, "
+              f"principal stiffness {_stiff_text(st.principal_stiffness)} N/m, "
+              f"energy {st.energy_J:.0f} J, q = 0 residual {st.residual_Nm:.1e} N m")
+        print("  pressures (kPa), rows = U-joints, [axis0+, axis0-, axis1+, axis1-]:")
+        for row in st.p.reshape(6, 4) / 1e3:
+            print("   " + " ".join(f"{x:7.1f}" for x in row))
+    print(f"goals (baseline <= {GOALS['baseline_isotropy_max']}, "
+          f"s_curve >= {GOALS['s_curve_isotropy_min']}): "
+          f"{'met' if out['goals']['met'] else 'NOT met'}; isotropy optimisation {t_iso:.2f} s")  # type: ignore[index]
+    if args.plot:
+        print(f"wrote {out['plot']}")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------ plotting
+def _plot(folder: Path, arms: dict[str, ArmModel], studies: dict[str, IsotropyStudy],
+          spaces: dict[str, Workspace]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UmarmError(f"--plot {folder}: cannot create the folder ({exc.strerror})") from exc
+    fig = plt.figure(figsize=(16, 8))
+    for r, (name, arm) in enumerate(arms.items()):
+        st, ws = studies[name], spaces[name]
+        frames, tip = arm.fk(np.zeros(12))
+        pts = np.vstack([frames[:, :3, 3], tip])
+        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
+        ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], "o-", color="0.2", lw=3)
+        ax.set_title(f"{name}: q = 0 skeleton")
+        _equal_3d(ax, pts)
+        ax = fig.add_subplot(2, 4, 4 * r + 2, projection="3d")
+        _ellipsoid(ax, st)
+        ax.set_title(f"tip compliance, isotropy {st.isotropy:.2f}")
+        for c, plane in enumerate(("xz", "yz")):
+            ax = fig.add_subplot(2, 4, 4 * r + 3 + c)
+            sec = ws.section(plane)
+            ax.scatter(sec[:, 0], sec[:, 1], s=2, color="tab:blue", alpha=0.5)
+            ax.plot(pts[:, "xyz".index(plane[0])], pts[:, 2], "o-", color="0.2", lw=2)
+            ax.set_xlabel(f"{plane[0]} (m)")
+            ax.set_ylabel("z (m)")
+            ax.set_aspect("equal")
+            ax.set_title(f"{'front x-z' if plane == 'xz' else 'side y-z'} section (+-40 deg), {len(sec)} pts")
+    fig.tight_layout()
+    path = folder / "reconfig.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _ellipsoid(ax: object, st: IsotropyStudy, n: int = 24) -> None:
+    """Semi-axes = principal compliances (m/N); a zero axis is drawn with a small clamped thickness."""
+    c = np.maximum(st.principal_compliance, 0.03 * st.principal_compliance[-1])
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2))
+    sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
+    pts = (sphere * c) @ st.principal_directions.T
+    ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], color="0.8", alpha=0.4)  # type: ignore[attr-defined]
+    for k, color in enumerate(("tab:blue", "gold", "tab:green")):  # stiffest, middle, softest
+        d = st.principal_directions[:, k] * c[k]
+        ax.plot([-d[0], d[0]], [-d[1], d[1]], [-d[2], d[2]], color=color, lw=3)  # type: ignore[attr-defined]
+    _equal_3d(ax, pts.reshape(-1, 3))
+
+
+def _equal_3d(ax: object, pts: np.ndarray) -> None:
+    mid = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
+    half = 0.5 * float(np.max(pts.max(axis=0) - pts.min(axis=0))) + 1e-9
+    ax.set_xlim(mid[0] - half, mid[0] + half)  # type: ignore[attr-defined]
+    ax.set_ylim(mid[1] - half, mid[1] + half)  # type: ignore[attr-defined]
+    ax.set_zlim(mid[2] - half, mid[2] + half)  # type: ignore[attr-defined]
+    ax.set_xlabel("x")  # type: ignore[attr-defined]
+    ax.set_ylabel("y")  # type: ignore[attr-defined]
+    ax.set_zlabel("z")  # type: ignore[attr-defined]
