@@ -17,6 +17,19 @@ from host.errors import UmarmError
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("tools.cmd_demo", "run the main job: the model demo (posture and tip-compliance ellipsoid PNG)"),
     "compliance": ("tools.cmd_compliance", "tip compliance, stiffness and compliance Jacobian at a state"),
+    "bus-report": ("tools.cmd_bus_report", "worst-case CAN bus load and response times (Davis 2007) from the DBC"),
+    "dbc-c": ("tools.cmd_dbc_c", "generate C pack/unpack code for the valve firmware from the DBC (cantools)"),
+    "validate-compliance": ("tools.cmd_validate_compliance",
+                            "the paper's simulated compliance validation on the MuJoCo plant (tip forces)"),
+    "host": ("tools.cmd_host", "the real-time host controller (IK + IC + dual-loop PID) on a CAN bus"),
+    "perf": ("tools.cmd_perf", "controller step and model evaluation timing (p50/p99 in microseconds)"),
+    "monitor": ("tools.cmd_monitor", "live table of the 24 valve nodes on a CAN bus (state, pressure, errors)"),
+    "step-response": ("tools.cmd_step_response", "node regulator step response (rise, overshoot, error)"),
+    "bench": ("tools.cmd_bench", "the emulated arm on a CAN bus (plant, 24 nodes, mocap, bus model, faults)"),
+    "reconfig": ("tools.cmd_reconfig",
+                 "reconfiguration study (paper Fig. 8): baseline vs S-curve isotropy at q = 0"),
+    "ic-benchmark": ("tools.cmd_ic_benchmark",
+                     "static IC benchmark (paper Table I): iterative IK+IC vs differential evolution"),
 }
 
 

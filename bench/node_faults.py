@@ -1,0 +1,85 @@
+"""Node-level fault injectors: they change the emulated node hardware through ``NodeFaultHooks``.
+
+Why state-based: every ``update(t)`` computes what the hooks should look like at t from the active
+faults (which nodes are isolated, powered off, have a stuck valve, what sensor offset) and applies only
+the differences. Overlapping faults on one node therefore compose (a bias plus a drift add up; a
+dropout inside a bus-off keeps the node silent until both end) and a fault that ends always undoes
+exactly what it did.
+
+- ``node_dropout``: isolated (no frames in or out), firmware runs on -- its watchdog must act.
+- ``bus_off``: the node's controller first puts ``error_frames`` error frames on the bus (each costs
+  ``bench.wire.ERROR_FRAME_BITS`` of bus time; every controller sees them), then is isolated; when the
+  fault ends the controller has recovered (after the 128 x 11 recessive bits the standard asks for).
+- ``node_reboot``: powered off for the fault's duration, then powered on: it returns in BOOT.
+- ``stuck_valve``: the spool freezes where it is. ``sensor_bias`` / ``sensor_drift``: the sensor reads
+  ``bias_kpa`` / ``rate_kpa_s * (t - start_s)`` high (negative values read low).
+"""
+
+from __future__ import annotations
+
+import can
+
+from bench.can_faults import FaultLog
+from bench.node_hooks import NodeFaultHooks
+from bench.scenario import FaultSpec
+
+ISOLATING = ("node_dropout", "bus_off")
+
+
+class NodeFaults:
+    def __init__(self, specs: list[FaultSpec], hooks: NodeFaultHooks, log: FaultLog) -> None:
+        self.specs = specs
+        self.hooks = hooks
+        self.log = log
+        self.isolated: set[int] = set()
+        self.off: set[int] = set()
+        self.stuck: set[int] = set()
+        self.offset: dict[int, float] = {}
+        self._was_active: set[int] = set()
+
+    def update(self, t: float) -> list[tuple[can.Message, str]]:
+        """Apply the node faults active at t; returns error frames to put on the bus (frame, source)."""
+        isolated: set[int] = set()
+        off: set[int] = set()
+        stuck: set[int] = set()
+        offset: dict[int, float] = {}
+        errors: list[tuple[can.Message, str]] = []
+        for spec in self.specs:
+            active = spec.active(t)
+            was = spec.index in self._was_active
+            if active != was:
+                self.log.event(t, spec.label, "start" if active else "end")
+                (self._was_active.add if active else self._was_active.discard)(spec.index)
+                n_err = int(spec.params.get("error_frames", 0)) if spec.type == "bus_off" else 0
+                if active and n_err:
+                    errors += [(can.Message(is_error_frame=True, timestamp=t), f"node:{nn:02d}")
+                               for nn in spec.nodes for _ in range(n_err)]
+                    self.log.count(spec.label, "error frames", n_err * len(spec.nodes))
+            if not active:
+                continue
+            nodes = set(spec.nodes)
+            if spec.type in ISOLATING:
+                isolated |= nodes
+            elif spec.type == "node_reboot":
+                off |= nodes
+            elif spec.type == "stuck_valve":
+                stuck |= nodes
+            elif spec.type in ("sensor_bias", "sensor_drift"):
+                value = (spec.params["bias_kpa"] if spec.type == "sensor_bias"
+                         else spec.params["rate_kpa_s"] * (t - spec.start_s))
+                for nn in nodes:
+                    offset[nn] = offset.get(nn, 0.0) + float(value)
+        h = self.hooks
+        for nn in sorted(self.off - off):
+            h.power_on(nn)
+        for nn in sorted(off - self.off):
+            h.power_off(nn)
+        for nn in sorted(isolated ^ self.isolated):
+            h.set_isolated(nn, nn in isolated)
+        for nn in sorted(stuck ^ self.stuck):
+            h.set_valve_stuck(nn, nn in stuck)
+        for nn in sorted(set(offset) | set(self.offset)):
+            if offset.get(nn, 0.0) != self.offset.get(nn, 0.0):
+                h.set_sensor_offset(nn, offset.get(nn, 0.0))
+        self.isolated, self.off, self.stuck, self.offset = isolated, off, stuck, offset
+        return errors

@@ -1,0 +1,80 @@
+"""How the bench reaches into the emulated nodes to inject node-level faults (never into their logic).
+
+``NodeFaultHooks`` is the small interface the fault injector needs; ``BankHooks`` implements it on a
+``node_emulator.bank.NodeBank`` with the bank's own bench-side methods:
+
+- isolation (node dropout, bus-off): ``NodeBank.isolate(nn, offline)`` -- the node receives nothing and
+  what it queues is discarded (both counted by the bank), while its firmware keeps running, so its
+  watchdog has to act;
+- power cycle (node reboot): ``NodeBank.cut_power(nn)`` (silent, firmware halted, valve de-energised)
+  and ``NodeBank.restore_power(nn)`` (BOOT with fresh receiver state and alive counters 0);
+- ``NodeBank.inject_valve_stuck`` and ``NodeBank.inject_sensor_fault`` (offset only, rail healthy).
+
+The fault injector talks to the interface, so another node emulation (or a rig with relays on real
+nodes' power and CAN lines) can stand behind it.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import can
+
+from node_emulator.bank import NodeBank
+
+
+class NodeFaultHooks(Protocol):
+    """What node-level faults need from whatever emulates the 24 nodes."""
+
+    def set_isolated(self, nn: int, isolated: bool) -> None:
+        """Node ``nn`` neither receives frames nor gets its frames onto the bus (firmware keeps running)."""
+
+    def power_off(self, nn: int) -> None:
+        """Node ``nn`` loses power: silent, valve de-energised (closed)."""
+
+    def power_on(self, nn: int) -> None:
+        """Node ``nn`` gets power back: firmware restarts in BOOT (counters and receiver state fresh)."""
+
+    def set_valve_stuck(self, nn: int, stuck: bool) -> None:
+        """Freeze (or free) node ``nn``'s valve spool."""
+
+    def set_sensor_offset(self, nn: int, offset_kpa: float) -> None:
+        """Total extra offset on node ``nn``'s pressure sensor (0 = healthy)."""
+
+
+class BankHooks:
+    """``NodeFaultHooks`` on a NodeBank, plus the bank's frame paths (which honour isolation)."""
+
+    def __init__(self, bank: NodeBank) -> None:
+        self.bank = bank
+
+    def set_isolated(self, nn: int, isolated: bool) -> None:
+        self.bank.isolate(nn, isolated)
+
+    def power_off(self, nn: int) -> None:
+        self.bank.cut_power(nn)
+
+    def power_on(self, nn: int) -> None:
+        self.bank.restore_power(nn)
+
+    def set_valve_stuck(self, nn: int, stuck: bool) -> None:
+        self.bank.inject_valve_stuck(nn, stuck)
+
+    def set_sensor_offset(self, nn: int, offset_kpa: float) -> None:
+        self.bank.inject_sensor_fault(nn, rail_fraction=None, offset_kpa=float(offset_kpa))
+
+    def receive(self, msg: can.Message) -> None:
+        self.bank.receive(msg)
+
+    def drain(self) -> list[can.Message]:
+        return self.bank.drain()
+
+    @property
+    def discarded(self) -> dict[int, int]:
+        """Frames each silent node queued that never reached the bus (nodes with none left out)."""
+        return {i + 1: int(n) for i, n in enumerate(self.bank.discarded) if n}
+
+    @property
+    def undelivered(self) -> dict[int, int]:
+        """Frames each silent node would have received."""
+        return {i + 1: int(n) for i, n in enumerate(self.bank.undelivered) if n}

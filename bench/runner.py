@@ -1,0 +1,186 @@
+"""The emulated arm as one process: plant + 24 node emulators + mocap + wire model + faults, one bus.
+
+``EmulatedArm`` is the lock-step core (no I/O): per physics step the node bank and the wire model
+advance together (``BenchBus``), the MuJoCo plant integrates with the valves' mass flow, and the mocap
+emulator samples the true state, its frames passing the scenario's mocap faults. Frames for the host
+and mocap frames are collected for whoever moves them -- a test in the same process, or ``BenchRunner``.
+
+``BenchRunner`` adds the I/O: ONE python-can handle (frames from the host go into the wire model, frames
+the wire delivers go out on the bus; DESIGN.md on why not 24 handles), the mocap UDP emitter on
+loopback, an optional ASC trace of both directions, and real-time pacing (``plant.pacing``).
+
+Host frames are taken off the bus at the start of each physics step (2 ms), but enter the wire model
+at their arrival time: the bus's receive timestamp (wall clock) mapped onto simulation time. So a host
+cycle that arrives while the bench is busy or lagging still reaches the nodes with its real spacing,
+instead of as a burst of several cycles at once that would queue on the modelled bus. Timestamps
+that cannot be mapped (before now, or more than a second ahead) count as arriving now.
+
+python-can's ``udp_multicast`` delivers every process its own frames too (``receive_own_messages`` is
+not supported there), so frames with a node's ID coming back from the bus are the bench's own echoes:
+they are counted (``echoes_ignored``) and never fed into the wire model a second time.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from bench.bus_side import BenchBus
+from bench.frames import NODES_TO_HOST
+from bench.scenario import Scenario
+from dbc.protocol import Protocol
+from host.errors import UmarmError
+from host.model import ArmModel
+from node_emulator.bank import NodeBank
+from node_emulator.config import NodeConfig
+from plant.arm_plant import ArmPlant
+from plant.mocap_emulation import MocapConfig, MocapEmulator
+from plant.mocap_format import MocapFrame
+from plant.mocap_udp import MocapSender
+from plant.node_coupling import NodeDrivenPlant
+from plant.pacing import PacingReport, run_lockstep, run_realtime
+
+
+class EmulatedArm:
+    """Plant, nodes, wire and faults stepped together; frames in with ``from_host``, out with ``take_*``."""
+
+    def __init__(self, arm: ArmModel | str | Path = "baseline", scenario: Scenario | None = None,
+                 mocap: MocapConfig | None = None, nodes: NodeConfig | None = None,
+                 protocol: Protocol | None = None, bitrate: float | None = None,
+                 stuffing: str | None = None, with_mocap: bool = True) -> None:
+        self.plant = ArmPlant(arm)
+        self.bank = NodeBank(nodes, protocol)
+        self.coupled = NodeDrivenPlant(self.plant, self.bank)  # switches the plant to the valve source
+        self.bus = BenchBus(self.bank, scenario, bitrate, stuffing)
+        self.scenario = self.bus.faults.scenario
+        self.mocap = MocapEmulator(mocap) if with_mocap else None
+        self._mocap_out: list[MocapFrame] = []
+        self.dt = self.plant.dt
+        # Highest true chamber pressure seen (gauge Pa), per muscle: the "never beyond limits" evidence.
+        self.max_chamber_pa = self.plant.chamber_gauge_pa.copy()
+
+    @property
+    def time(self) -> float:
+        return self.bank.time
+
+    def from_host(self, msg: can.Message, t: float | None = None) -> None:
+        self.bus.from_host(msg, t)
+
+    def step(self) -> None:
+        p = self.plant
+        p.step(self.bus.advance(p.dt, p.chamber_gauge_pa))
+        np.maximum(self.max_chamber_pa, p.chamber_gauge_pa, out=self.max_chamber_pa)
+        if self.mocap is not None:
+            t = self.bank.time
+            if self.mocap.sample_due(t):
+                self.mocap.offer(t, p.data.qpos, p.tip_pose(), p.link_poses())
+            due = self.mocap.due(t)
+            if due or self.bus.faults.mocap.held:
+                self._mocap_out += self.bus.faults.mocap.filter(t, due)
+
+    def take_to_host(self) -> list[can.Message]:
+        return self.bus.take_to_host()
+
+    def take_mocap(self) -> list[MocapFrame]:
+        out, self._mocap_out = self._mocap_out, []
+        return out
+
+    def report(self) -> dict[str, object]:
+        """Wire load/latency, fault log, frame counts, node states and mocap counts (JSON-ready)."""
+        out = self.bus.report()
+        out["scenario"] = self.scenario.name
+        out["sim_time_s"] = self.time
+        out["node_states"] = {f"{n.nn:02d}": n.state.name for n in self.bank.nodes}
+        out["max_chamber_kpa"] = [round(float(v) * 1e-3, 3) for v in self.max_chamber_pa]
+        if self.mocap is not None:
+            out["mocap"] = {"sampled": self.mocap.sampled, "dropped_by_emulator": self.mocap.dropped}
+        return out
+
+
+class BenchRunner:
+    """``EmulatedArm`` on a python-can bus with the mocap emitter, paced to the wall clock."""
+
+    def __init__(self, arm: EmulatedArm, bus: can.BusABC, mocap_sender: MocapSender | None = None,
+                 trace: can.Listener | None = None) -> None:
+        self.arm = arm
+        self.bus = bus
+        self.mocap_sender = mocap_sender
+        self.trace = trace
+        self.frames_from_bus = 0
+        self.frames_to_bus = 0
+        self.mocap_sent = 0
+        self.echoes_ignored = 0
+        self._epoch: float | None = None  # wall clock (time.time()) at simulation time 0, real-time only
+        self._frames = arm.bus.frames
+
+    def step(self) -> None:
+        arm, bus, trace = self.arm, self.bus, self.trace
+        while (msg := bus.recv(timeout=0.0)) is not None:
+            self._take(msg)
+        arm.step()
+        for msg in arm.take_to_host():
+            msg.is_rx = False
+            try:
+                bus.send(msg)
+            except can.CanError as exc:
+                raise UmarmError(f"bench bus: cannot send 0x{msg.arbitration_id:03X}: {exc}") from None
+            self.frames_to_bus += 1
+            if trace is not None:
+                trace(can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
+                                  is_extended_id=msg.is_extended_id, is_error_frame=msg.is_error_frame,
+                                  data=msg.data, dlc=msg.dlc, is_rx=False))
+        frames = arm.take_mocap()
+        if frames and self.mocap_sender is not None:
+            for frame in frames:
+                self.mocap_sender.send(frame)
+            self.mocap_sent += len(frames)
+
+    def _take(self, msg: can.Message) -> bool:
+        """Hand one frame from the bus to the arm; False for an echo of the bench's own frames."""
+        if not msg.is_error_frame and self._frames.info(msg.arbitration_id).direction == NODES_TO_HOST:
+            self.echoes_ignored += 1
+            return False
+        self.frames_from_bus += 1
+        if self.trace is not None:
+            self.trace(msg)
+        self.arm.from_host(msg, self._arrival(msg))
+        return True
+
+    def wait_for_host(self, timeout_s: float) -> bool:
+        """Block (no CPU, simulation time stopped) until the host's first frame arrives; True if it did.
+
+        Why: a host process starting up (imports, model set-up) and a bench already pacing in real
+        time compete for the same cores; nodes powered when the host appears see no such start-up lag.
+        """
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.bus.recv(timeout=min(left, 0.5))
+            if msg is not None and self._take(msg):
+                return True
+        return False
+
+    def _arrival(self, msg: can.Message) -> float | None:
+        """Simulation time at which ``msg`` reached the bus (None = now)."""
+        if self._epoch is None or not msg.timestamp:
+            return None
+        t = msg.timestamp - self._epoch
+        now = self.arm.time
+        return t if now <= t <= now + 1.0 else None
+
+    def run(self, seconds: float, realtime: bool = True) -> PacingReport:
+        dt = self.arm.dt
+        if realtime:
+            # The pacer anchors simulation time to the wall clock at the start of each run; so do we.
+            self._epoch = time.time() - self.arm.time
+            return run_realtime(self.step, dt, seconds, chunk_s=dt)
+        self._epoch = None
+        return run_lockstep(self.step, dt, round(seconds / dt))
+
+    def report(self) -> dict[str, object]:
+        out = self.arm.report()
+        out["bus"] = {"frames_from_bus": self.frames_from_bus, "frames_to_bus": self.frames_to_bus,
+                      "mocap_sent": self.mocap_sent, "echoes_ignored": self.echoes_ignored}
+        return out

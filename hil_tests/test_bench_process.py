@@ -1,0 +1,68 @@
+"""``umarm bench`` as its own process on udp_multicast in a private namespace, a host process opposite.
+
+What a safety reviewer would ask of the harness itself: the nodes come up on the cross-process bus,
+every frame the bench reports having sent arrived at the host process (nothing lost uncounted), a
+scheduled fault shows on the host side, and the bench exits 0 with its report and trace written.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil_tests.netns import GROUP, PrivateNetwork, call_result
+
+SCENARIO = """
+[scenario]
+name = "harness: status loss on node 5"
+seed = 1
+
+[[faults]]
+type = "frame_loss"
+start_s = 2.5
+duration_s = 0.5
+messages = ["NODE_STATUS_05"]
+"""
+
+
+def test_bench_process_against_a_host_process(private_net: PrivateNetwork, tmp_path: Path,
+                                              record_property: pytest.RecordProperty) -> None:
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text(SCENARIO, encoding="utf-8")
+    out = tmp_path / "bench"
+    # The host side listens first, so every frame the bench sends has a receiver.
+    host = private_net.python_popen("hil_tests.cyclic_host:run", "udp_multicast", GROUP, 7.0)
+    assert host.stdout.readline().strip() == "READY"
+    bench = private_net.popen([sys.executable, "-m", "tools.cli", "bench", "--bus", f"udp_multicast:{GROUP}",
+                               "--arm", "baseline", "--scenario", str(scenario), "--seconds", "5",
+                               "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _stdout, stderr = bench.communicate(timeout=60)
+        got = call_result(host, timeout=30, target="hil_tests.cyclic_host:run")
+    finally:
+        for proc in (bench, host):
+            if proc.poll() is None:
+                proc.kill()
+    assert bench.returncode == 0, f"umarm bench failed (run folder {out}): {stderr[-2000:]}"
+    report = json.loads((out / "bench_report.json").read_text(encoding="utf-8"))
+    record_property("bench_report", json.dumps(report["wire"]))
+    print(json.dumps({"wire_load": report["wire"]["load"], "frames": report["bus"],
+                      "status24": report["wire"]["latency"]["NODE_STATUS_24"], "host": got["rejected"]}))
+    assert (out / "bench_trace.asc").stat().st_size > 0
+    # Nodes came up under the host process's NMT START and regulate its 100 kPa.
+    assert got["first_all_operational_s"] is not None, f"nodes never all OPERATIONAL: {got['states']}"
+    assert set(got["states"].values()) == {2}
+    assert all(abs(p - 100.0) < 5.0 for p in got["pressure_kpa"].values()), got["pressure_kpa"]
+    # Nothing lost without being counted: what the bench put on the bus, the host received.
+    assert got["received"] == report["bus"]["frames_to_bus"], (got, report["bus"])
+    # The only rejection: the first NODE_STATUS_05 after the loss window is a counter skip.
+    assert {k: v for k, v in got["rejected"].items() if v} == {"counter_skip": 1}
+    # The scheduled fault: node 5 silent for 0.5 s on the host side, the others not.
+    assert 0.45 < got["max_status_gap_s"]["5"] < 0.8
+    assert got["max_status_gap_s"]["6"] < 0.1
+    lost = report["faults"]["counts"]["faults[0] frame_loss"]["lost NODE_STATUS_05"]
+    assert lost == pytest.approx(75, abs=3)  # 0.5 s at 150 Hz
