@@ -16,7 +16,7 @@ import numpy as np
 
 from bench.can_faults import FaultLog
 from bench.scenario import FaultSpec
-from plant.mocap_format import MocapFrame
+from host.pose_format import MocapFrame
 
 
 class MocapFaults:

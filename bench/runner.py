@@ -34,11 +34,11 @@ from bench.scenario import Scenario
 from dbc.protocol import Protocol
 from host.errors import UmarmError
 from host.model import ArmModel
+from host.pose_format import MocapFrame
 from node_emulator.bank import NodeBank
 from node_emulator.config import NodeConfig
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig, MocapEmulator
-from plant.mocap_format import MocapFrame
 from plant.mocap_udp import MocapSender
 from plant.node_coupling import NodeDrivenPlant
 from plant.pacing import PacingReport, run_lockstep, run_realtime

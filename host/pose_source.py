@@ -1,10 +1,9 @@
 """Joint angles from the motion-capture stream: UDP datagrams on loopback, newest sample wins.
 
 The datagram layout (version 1, little-endian, 32-byte header "UMMC", q[12] float64, tip pose, link
-poses) is documented in docs/deploy.md; its single encoder/decoder currently lives in
-``plant/mocap_format.py`` (pure, numpy only) and is imported lazily here so the host does not depend on
-the plant package at import time. On the real arm a small bridge beside the mocap SDK emits the same
-datagrams; the host cannot tell the difference.
+poses) is documented in docs/deploy.md; its single encoder/decoder is ``host/pose_format.py`` (pure,
+numpy only), which the plant's mocap emulator imports too. On the real arm a small bridge beside the
+mocap SDK emits the same datagrams; the host cannot tell the difference.
 
 No maths here: the socket is drained every cycle, stale or reordered samples (sequence not newer) are
 dropped and counted, and the age of the newest sample is what supervision's pose timeout looks at.
@@ -21,6 +20,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from host.errors import UmarmError
+from host.pose_format import MocapFormatError, decode
 
 
 class PoseError(UmarmError):
@@ -45,10 +45,6 @@ class PoseSource:
     """Non-blocking UDP receiver of mocap datagrams; :meth:`poll` once per cycle."""
 
     def __init__(self, url: str, clock: Callable[[], float] = time.monotonic) -> None:
-        from plant.mocap_format import MocapFormatError, decode  # the format's single source (see above)
-
-        self._decode = decode
-        self._format_error = MocapFormatError
         self.address = parse_pose_url(url)
         self.clock = clock
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -80,8 +76,8 @@ class PoseSource:
                 break
             self.datagrams += 1
             try:
-                frame = self._decode(data)
-            except self._format_error as exc:
+                frame = decode(data)
+            except MocapFormatError as exc:
                 self.bad_datagrams += 1
                 self.last_error = str(exc)
                 continue

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.errors import UmarmError
-from plant.mocap_format import MocapFrame
+from host.pose_format import MocapFrame
 
 
 @dataclass(frozen=True)

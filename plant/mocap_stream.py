@@ -7,9 +7,9 @@ plant's simulated time; in a real-time run that clock is paced to the wall clock
 
 from __future__ import annotations
 
+from host.pose_format import MocapFrame
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig, MocapEmulator
-from plant.mocap_format import MocapFrame
 from plant.mocap_udp import MocapSender
 
 

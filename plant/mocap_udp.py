@@ -1,6 +1,6 @@
 """Mocap datagrams over UDP on the loopback interface: the emulator's sender and the host's reader.
 
-Only I/O lives here; the layout is ``plant.mocap_format`` and the sampling/noise is
+Only I/O lives here; the layout is ``host.pose_format`` and the sampling/noise is
 ``plant.mocap_emulation``. The sender refuses any address that is not loopback, so a bench run can never
 put datagrams on a real network.
 """
@@ -12,7 +12,7 @@ import socket
 from dataclasses import dataclass
 
 from host.errors import UmarmError
-from plant.mocap_format import MocapFormatError, MocapFrame, decode, encode
+from host.pose_format import MocapFormatError, MocapFrame, decode, encode
 
 DEFAULT_PORT = 47120
 

@@ -7,8 +7,8 @@ import numpy as np
 from bench.can_faults import FaultLog
 from bench.mocap_faults import MocapFaults
 from bench.scenario import parse_scenario
+from host.pose_format import MocapFrame
 from plant.mocap_emulation import MocapConfig, MocapEmulator
-from plant.mocap_format import MocapFrame
 
 
 def _faults(*specs: dict) -> MocapFaults:

@@ -16,9 +16,9 @@ import numpy as np
 
 from dbc.names import split_name
 from host.model.arm import ArmModel
+from host.pose_format import MocapFrame
 from node_emulator.bank import NodeBank
 from node_emulator.chamber import FixedVolumeChamber
-from plant.mocap_format import MocapFrame
 from plant.mocap_udp import MocapSender
 
 

@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from host.errors import UmarmError
+from host.pose_format import HEADER_SIZE, MAGIC, MocapFormatError, MocapFrame, datagram_size, decode, encode
 from plant.mocap_emulation import MocapConfig, MocapEmulator
-from plant.mocap_format import HEADER_SIZE, MAGIC, MocapFormatError, MocapFrame, datagram_size, decode, encode
 from plant.mocap_udp import MocapReader, MocapSender
 
 
