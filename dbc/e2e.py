@@ -4,6 +4,12 @@ The CRC covers the two ID bytes (big-endian) so a frame that arrives under the w
 identifier, a misrouted gateway) fails even if its payload is intact. The ID part is constant per
 message, so senders and receivers precompute the CRC register after it (:func:`id_prefix_state`) and
 feed only the payload per frame.
+
+The register update is linear over GF(2) (no reflection; init and xor-out are constants), so for
+payloads of one length ``crc8_update(s, a ^ b) == crc8_update(s, a) ^ crc8_update(0, b)``. Senders use
+this to get the CRC of "the payload as cantools encodes it with crc = 0" from per-signal contributions
+(:func:`contribution` of each signal's bit patterns, tabulated once from cantools encodes) and so need
+one cantools encode per frame instead of two; the CRC value is the same.
 """
 
 from __future__ import annotations
@@ -48,6 +54,15 @@ def id_prefix_state(frame_id: int) -> int:
 def frame_crc(frame_id: int, payload_crc_zero: bytes | bytearray) -> int:
     """The ``crc`` signal value of a frame whose payload was encoded with crc = 0."""
     return crc8_update(id_prefix_state(frame_id), payload_crc_zero) ^ CRC_XOR_OUT
+
+
+def contribution(pattern: bytes | bytearray) -> int:
+    """The register contribution of one payload bit pattern (register started at 0, no prefix).
+
+    Why: by linearity the CRC register after ``prefix`` and a payload that is the XOR of disjoint
+    patterns p_k is ``crc8_update(prefix, zeros) ^ contribution(p_1) ^ contribution(p_2) ^ ...``.
+    """
+    return crc8_update(0, pattern)
 
 
 def alive_delta(previous: int, current: int) -> int:

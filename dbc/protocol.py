@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import can
 import cantools
@@ -29,20 +30,126 @@ import numpy as np
 
 from dbc import e2e
 from dbc.names import N_NODES, N_TARGET_FRAMES, TARGET_SIGNALS, TARGETS_PER_FRAME, split_name, targets_name
-from dbc.receiver import REASONS, DecodedFrame, Receiver
+from dbc.receiver import REASONS, DecodedFrame, FrameCheck, FrameChecker, Receiver
 from dbc.schema import validate
 from host.errors import ConfigError, UmarmError
 
 DEFAULT_DBC = Path(__file__).resolve().with_name("umarm.dbc")
 
 __all__ = [
-    "DEFAULT_DBC", "REASONS", "DecodedFrame", "Protocol", "ProtocolError", "Receiver", "Sender",
-    "TargetsSender", "load_dbc", "load_protocol",
+    "CRC_CHUNK_BITS", "DEFAULT_DBC", "FRAME_MEMO_SIZE", "REASONS", "CrcLayout", "DecodedFrame", "FrameCheck",
+    "FrameChecker", "Protocol", "ProtocolError", "Receiver", "Sender", "TargetsSender", "load_dbc",
+    "load_protocol",
 ]
 
 
 class ProtocolError(UmarmError, ValueError):
     """A value the code asked to send cannot be represented by the DBC (unknown message, out of range)."""
+
+
+CRC_CHUNK_BITS = 12
+"""Signals longer than this get one CRC contribution table per 12-bit chunk (4096 entries each)."""
+_CHUNK_MASK = (1 << CRC_CHUNK_BITS) - 1
+FRAME_MEMO_SIZE = 1024
+"""Encoded payloads a message keeps per raw-value tuple before the memo starts afresh (bounded memory)."""
+
+
+class CrcLayout:
+    """One message's single-encode path: CRC contributions per signal value, and a memo of payloads.
+
+    Why: the CRC is defined over the payload as cantools encodes it with ``crc`` = 0. Encoding that
+    payload only to learn its CRC and then encoding the frame again with the CRC cost two cantools
+    encodes per frame. Because the CRC is linear (dbc.e2e) and cantools packs each signal's raw bits
+    into their own positions, the CRC of that payload is the XOR of per-signal contributions, each
+    looked up from a table built once from cantools encodes of single-bit values. Every frame is then
+    encoded once, by cantools, with its CRC in place; no byte is packed or patched by hand.
+
+    The per-cycle traffic repeats itself (a held target, a settled pressure: the same raw values with
+    the same alive counter come round again), so the payload cantools produced for a raw-value tuple is
+    kept and reused for the identical tuple. One layout per message, shared by every Sender of it.
+    """
+
+    __slots__ = ("_encode", "_low", "_masks", "_names", "_upper", "conversions", "crc0", "memo", "name")
+
+    def __init__(self, message: cantools.database.can.Message) -> None:
+        self.name: str = message.name
+        self._encode = message.encode
+        zero = {sig.name: 0 for sig in message.signals}
+        zeros = message.encode(zero, scaling=False, strict=False)
+        if zeros != bytes(message.length):
+            raise ConfigError(f"message {message.name}: all-zero raw signals must encode to zero bytes "
+                              f"(got {zeros.hex()}); the CRC layout assumes it")
+        # Register after the ID prefix and the all-zero payload, xor-out applied: a frame's CRC is this
+        # XOR the contribution of every signal's raw value.
+        self.crc0: int = e2e.crc8_update(e2e.id_prefix_state(message.frame_id), zeros) ^ e2e.CRC_XOR_OUT
+        sigs = [sig for sig in message.signals if sig.name not in ("crc", "alive")]
+        alive = [sig for sig in message.signals if sig.name == "alive"]
+        if len(alive) != 1 or alive[0].length != 4 or alive[0].is_signed:
+            raise ConfigError(f"message {message.name}: signal alive must be 4 bit unsigned")
+        sigs += alive  # the payload signals in DBC order, then alive (raw value = the Sender's counter)
+        names, conversions, masks, low, upper = [], [], [], [], []
+        for i, sig in enumerate(sigs):
+            if sig.is_float:
+                raise ConfigError(f"message {message.name}: float signal {sig.name} (the CRC layout needs "
+                                  f"integer raw values)")
+            bits = []
+            for k in range(sig.length):
+                raw = -(1 << k) if sig.is_signed and k == sig.length - 1 else 1 << k  # two's complement
+                bits.append(e2e.contribution(message.encode({**zero, sig.name: raw}, scaling=False,
+                                                            strict=False)))
+            mask = (1 << sig.length) - 1
+            for shift in range(0, sig.length, CRC_CHUNK_BITS):
+                n = min(CRC_CHUNK_BITS, sig.length - shift)
+                table = [0] * (1 << n)
+                for u in range(1, 1 << n):  # XOR of the single-bit contributions (linearity)
+                    table[u] = table[u & (u - 1)] ^ bits[shift + (u & -u).bit_length() - 1]
+                if shift == 0:
+                    low.append(tuple(table))
+                else:
+                    upper.append((i, mask, shift, tuple(table)))
+            names.append(sig.name)
+            conversions.append(sig.conversion)
+            masks.append(mask & _CHUNK_MASK)
+        self._names: tuple[str, ...] = tuple(names)
+        self.conversions: tuple[Any, ...] = tuple(conversions[:-1])
+        """cantools conversion of each payload signal, in the key order (alive excluded)."""
+        self._masks: tuple[int, ...] = tuple(masks)  # raw value -> index into its low-chunk table
+        self._low: tuple[tuple[int, ...], ...] = tuple(low)
+        # Signals longer than one chunk: (key index, raw mask, shift, table of that chunk).
+        self._upper: tuple[tuple[int, int, int, tuple[int, ...]], ...] = tuple(upper)
+        self.memo: dict[tuple[int, ...], bytes] = {}
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The payload signals in key order (DBC order), without crc and alive."""
+        return self._names[:-1]
+
+    def payload(self, key: tuple[int, ...]) -> bytes:
+        """The payload for raw values ``key`` (payload signals in ``names`` order, then alive), CRC
+        included: one cantools encode; kept in the memo."""
+        crc = self.crc0
+        # strict=False: the key is built by Sender in exactly this order and length (and it is faster).
+        for r, mask, table in zip(key, self._masks, self._low, strict=False):
+            crc ^= table[r & mask]
+        for i, mask, shift, table in self._upper:
+            crc ^= table[((key[i] & mask) >> shift) & _CHUNK_MASK]
+        raw = dict(zip(self._names, key, strict=False))
+        raw["crc"] = crc
+        data = self._encode(raw, scaling=False, strict=False)
+        memo = self.memo
+        if len(memo) >= FRAME_MEMO_SIZE:
+            memo.clear()
+        memo[key] = data
+        return data
+
+
+def _raw_value(conversion: Any, value: Any) -> int:
+    """Physical -> raw exactly as cantools' encode does it (numbers scaled, choice names looked up)."""
+    if isinstance(value, (int, float)):
+        return conversion.numeric_scaled_to_raw(value)
+    if isinstance(value, str):
+        return conversion.choice_to_number(value)
+    return value.value  # a NamedSignalValue (validated by assert_signals_encodable)
 
 
 class Sender:
@@ -52,14 +159,19 @@ class Sender:
     a frame whose counter repeats or skips, so a fresh Sender per frame would look like a replay.
     """
 
-    __slots__ = ("_msg", "_prefix", "alive", "dlc", "frame_id", "name")
+    __slots__ = ("_convs", "_layout", "_memo", "_msg", "alive", "dlc", "frame_id", "name")
 
-    def __init__(self, message: cantools.database.can.Message, alive: int = 0) -> None:
+    def __init__(self, message: cantools.database.can.Message, alive: int = 0,
+                 layout: CrcLayout | None = None) -> None:
         self._msg = message
         self.name: str = message.name
         self.frame_id: int = message.frame_id
         self.dlc: int = message.length
-        self._prefix = e2e.id_prefix_state(message.frame_id)
+        self._layout = layout if layout is not None else CrcLayout(message)
+        self._memo = self._layout.memo
+        # (signal, cantools physical -> raw) of the payload signals, in the layout's key order
+        self._convs = tuple((name, conv.numeric_scaled_to_raw)
+                            for name, conv in zip(self._layout.names, self._layout.conversions, strict=True))
         self.alive: int = alive % e2e.ALIVE_MODULO
 
     def encode(self, signals: Mapping[str, float | int], timestamp: float = 0.0) -> can.Message:
@@ -68,22 +180,28 @@ class Sender:
         values["alive"] = self.alive
         values["crc"] = 0
         try:
-            data0 = self._msg.encode(values, strict=True)
+            # What cantools' encode(strict=True) checks: every signal given, known, within range.
+            self._msg.assert_signals_encodable(values, scaling=True)
+            layout = self._layout
+            raws = [_raw_value(conv, values[name])
+                    for name, conv in zip(layout.names, layout.conversions, strict=True)]
+            return self._emit(raws, timestamp)
         except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as exc:
             raise ProtocolError(f"cannot encode {self.name} from {dict(signals)!r}: {exc}") from None
-        return self._finish(values, data0, timestamp)
 
-    def _encode_trusted(self, values: dict[str, float | int], timestamp: float) -> can.Message:
-        """Per-cycle path for values already clipped to the signal ranges (skips cantools' strict check)."""
-        values["alive"] = self.alive
-        values["crc"] = 0
-        return self._finish(values, self._msg.encode(values, strict=False), timestamp)
+    def _encode_trusted(self, values: Mapping[str, float | int], timestamp: float) -> can.Message:
+        """Per-cycle path for numbers already clipped to the signal ranges (skips cantools' strict check)."""
+        return self._emit([conv(values[name]) for name, conv in self._convs], timestamp)
 
-    def _finish(self, values: dict[str, float | int], data0: bytes, timestamp: float) -> can.Message:
-        # cantools packs the frame a second time with the CRC in place: no byte is ever set by hand.
-        values["crc"] = e2e.crc8_update(self._prefix, data0) ^ e2e.CRC_XOR_OUT
-        data = self._msg.encode(values, strict=False)
-        self.alive = (self.alive + 1) % e2e.ALIVE_MODULO
+    def _emit(self, raws: list[int], timestamp: float) -> can.Message:
+        """Raw payload values (layout order, without alive) -> the frame; the counter advances on success."""
+        alive = self.alive
+        raws.append(alive)
+        key = tuple(raws)
+        data = self._memo.get(key)
+        if data is None:
+            data = self._layout.payload(key)
+        self.alive = (alive + 1) % e2e.ALIVE_MODULO
         return can.Message(arbitration_id=self.frame_id, is_extended_id=False, data=data, dlc=self.dlc,
                            timestamp=timestamp)
 
@@ -111,7 +229,7 @@ class TargetsSender:
             raise ProtocolError(f"HOST_TARGETS needs {N_NODES} pressures, got shape {p.shape}")
         if not np.all(np.isfinite(p)):
             raise ProtocolError(f"HOST_TARGETS pressures must be finite, got {p.tolist()}")
-        p = np.append(np.clip(p, self._lo, self._hi), 0.0).tolist()  # the extra 0 fills the unused slot
+        p = [*np.clip(p, self._lo, self._hi).tolist(), 0.0]  # the extra 0 fills the unused slot
         out = []
         for sender, slots in zip(self.senders, self._slots, strict=True):
             values = {sig: p[i] for sig, i in slots}
@@ -133,6 +251,9 @@ class Protocol:
         self.control_rate_hz = (
             float(attrs["UmarmControlRateHz"].value) if "UmarmControlRateHz" in attrs else 150.0
         )
+        # The stateless receive checks, built once and shared by every Receiver of this protocol.
+        self.frame_checker = FrameChecker(self)
+        self._layouts: dict[str, CrcLayout] = {}
 
     @property
     def messages(self) -> list[cantools.database.can.Message]:
@@ -149,7 +270,11 @@ class Protocol:
 
     def sender(self, name: str, alive: int = 0) -> Sender:
         """A Sender for message ``name`` whose first frame carries counter ``alive``."""
-        return Sender(self.message(name), alive)
+        message = self.message(name)
+        layout = self._layouts.get(name)
+        if layout is None:  # tabulated on first use and shared: 72 node senders, rebuilt on every reboot
+            layout = self._layouts[name] = CrcLayout(message)
+        return Sender(message, alive, layout)
 
     def targets_sender(self) -> TargetsSender:
         senders = [self.sender(targets_name(k)) for k in range(1, N_TARGET_FRAMES + 1)]

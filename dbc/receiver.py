@@ -27,6 +27,11 @@ the number of rejected frames):
     a decoded value outside the signal's [min, max] or, for enumerations, not in its value table.
 
 A frame that passes returns a :class:`DecodedFrame` with physical values (enums as plain ints).
+
+Everything but the acceptance filter and the counter policy depends on the frame alone, so it lives in
+:class:`FrameChecker` (one per protocol, stateless): a caller feeding one frame to many receivers
+(the node bank: every SYNC reaches 24 nodes) checks it once and passes the :class:`FrameCheck` to each
+``Receiver.receive``; every receiver still counts in the order above, exactly as if alone.
 """
 
 from __future__ import annotations
@@ -48,7 +53,11 @@ REASONS: tuple[str, ...] = (
 
 
 class DecodedFrame(NamedTuple):
-    """An accepted frame: ``node`` is nn for NODE_* messages, ``index`` is k for HOST_TARGETS_k."""
+    """An accepted frame: ``node`` is nn for NODE_* messages, ``index`` is k for HOST_TARGETS_k.
+
+    One DecodedFrame may be handed to several receivers (the node bank checks a frame once for all
+    nodes that accept it), so consumers treat it, ``signals`` included, as read-only.
+    """
 
     name: str
     frame_id: int
@@ -59,11 +68,32 @@ class DecodedFrame(NamedTuple):
     timestamp: float
 
 
+class FrameCheck(NamedTuple):
+    """The frame-intrinsic part of the receive checks (:meth:`FrameChecker.check`).
+
+    Why split: frame type, ID, DLC, CRC and value ranges depend only on the frame, while the alive
+    counter and the counts belong to each receiver. The node bank runs this part once per frame and
+    hands the result to every accepting node's receiver, which still applies its own counter policy
+    and counts, in the documented order, as if it had checked the frame alone.
+    """
+
+    reason: str | None
+    """``frame_type`` / ``unknown_id`` / ``dlc`` / ``crc`` when one of the checks before the counter
+    failed (for a receiver without an acceptance filter), None when the frame passed them."""
+    name: str
+    """What a rejection is counted under: the message name, or ``0x123`` / ``0x1234567x`` for IDs."""
+    alive: int
+    in_range: bool
+    """Every signal within its [min, max] and value table (the check after the counter)."""
+    frame: DecodedFrame | None
+    """The decoded frame when every frame-intrinsic check passed, else None."""
+
+
 class _Entry:
-    """Everything the per-frame path needs about one message, looked up once per receiver."""
+    """Everything the per-frame path needs about one message, looked up once per protocol."""
 
     __slots__ = ("checks", "crc_index", "decode", "dlc", "frame_id", "index", "kind", "name", "node",
-                 "prefix")
+                 "prefix", "prefix_crc0")
 
     def __init__(self, proto: Protocol, name: str) -> None:
         msg = proto.message(name)
@@ -73,7 +103,8 @@ class _Entry:
         self.index = num if self.kind == "HOST_TARGETS" else None
         self.prefix = e2e.id_prefix_state(msg.frame_id)
         self.crc_index = proto.crc_index[name]
-        self.decode = msg.decode
+        self.prefix_crc0 = e2e.crc8_update(self.prefix, b"\0")  # register after the ID and a zero crc byte
+        self.decode = msg.decode_simple  # no container messages in the DBC: skip decode()'s dispatch
         checks = []
         for s in msg.signals:
             scale = float(s.scale)
@@ -89,6 +120,56 @@ class _Entry:
         self.checks = tuple(checks)
 
 
+# Building the result tuples directly skips NamedTuple's Python-level __new__ (about 0.2 us each on the
+# per-frame path); the field order is the class definition's.
+_new = tuple.__new__
+
+
+class FrameChecker:
+    """The stateless checks of every message of one protocol (shared: it holds no frame state)."""
+
+    def __init__(self, proto: Protocol) -> None:
+        self.table: dict[int, _Entry] = {m.frame_id: _Entry(proto, m.name) for m in proto.messages}
+
+    def check(self, msg: can.Message) -> FrameCheck:
+        """Frame type, ID, DLC, CRC, decode and range check of one frame (no receiver state touched).
+
+        Error frames are rejected by each receiver before it looks at this result; they are reported
+        as ``frame_type`` here too, so the result is complete on its own.
+        """
+        fid = msg.arbitration_id
+        if msg.is_error_frame:
+            return _new(FrameCheck, ("frame_type", f"0x{fid:03X}", 0, False, None))
+        entry = None if msg.is_extended_id else self.table.get(fid)
+        if entry is None:
+            if msg.is_extended_id:
+                return _new(FrameCheck, ("frame_type", f"0x{fid:08X}x", 0, False, None))
+            return _new(FrameCheck, ("unknown_id", f"0x{fid:03X}", 0, False, None))
+        name = entry.name
+        if msg.is_remote_frame or msg.is_fd:
+            return _new(FrameCheck, ("frame_type", name, 0, False, None))
+        data = msg.data
+        if len(data) != entry.dlc or msg.dlc != entry.dlc:
+            return _new(FrameCheck, ("dlc", name, 0, False, None))
+        data = bytes(data)
+        signals = entry.decode(data, decode_choices=False)
+        i = entry.crc_index
+        if i == 0:  # the umarm layout: feed the zeroed crc byte into the precomputed register
+            state = e2e.crc8_update(entry.prefix_crc0, data[1:])
+        else:
+            zeroed = bytearray(data)
+            zeroed[i] = 0
+            state = e2e.crc8_update(entry.prefix, zeroed)
+        if state ^ e2e.CRC_XOR_OUT != signals["crc"]:
+            return _new(FrameCheck, ("crc", name, 0, False, None))
+        for sig, lo, hi, allowed in entry.checks:
+            v = signals[sig]
+            if v < lo or v > hi or (allowed is not None and v not in allowed):
+                return _new(FrameCheck, (None, name, signals["alive"], False, None))
+        frame = _new(DecodedFrame, (name, fid, entry.kind, entry.node, entry.index, signals, msg.timestamp))
+        return _new(FrameCheck, (None, name, signals["alive"], True, frame))
+
+
 class Receiver:
     """Checks and decodes received frames for one consumer (the host, or one node), counting drops."""
 
@@ -99,8 +180,7 @@ class Receiver:
             raise ValueError(f"max_delta must be 1..14, got {max_delta}")
         self.proto = proto
         self.max_delta = max_delta
-        entries = [_Entry(proto, m.name) for m in proto.messages]
-        self._table: dict[int, _Entry] = {e.frame_id: e for e in entries}
+        self._check = proto.frame_checker.check
         if accept is None:
             self._accept: frozenset[int] | None = None
         else:
@@ -145,8 +225,13 @@ class Receiver:
         self._n_rejected += 1
 
     # -- the per-frame path -------------------------------------------------------------------------
-    def receive(self, msg: can.Message) -> DecodedFrame | None:
-        """Check and decode one frame; None when it was filtered or rejected (and counted)."""
+    def receive(self, msg: can.Message, checked: FrameCheck | None = None) -> DecodedFrame | None:
+        """Check and decode one frame; None when it was filtered or rejected (and counted).
+
+        ``checked``: the result of ``FrameChecker.check(msg)`` for this very frame when the caller
+        already has it (the node bank checks once for all nodes); this receiver then applies only its
+        own filter, counter policy and counts. Without it the frame is checked here.
+        """
         self.received += 1
         fid = msg.arbitration_id
         if msg.is_error_frame:
@@ -156,42 +241,23 @@ class Receiver:
         if accept is not None and (msg.is_extended_id or fid not in accept):
             self.filtered += 1
             return None
-        entry = None if msg.is_extended_id else self._table.get(fid)
-        if entry is None:
-            if msg.is_extended_id:
-                self._reject(f"0x{fid:08X}x", "frame_type")
-            else:
-                self._reject(f"0x{fid:03X}", "unknown_id")
+        chk = self._check(msg) if checked is None else checked
+        if chk.reason is not None:
+            self._reject(chk.name, chk.reason)
             return None
-        if msg.is_remote_frame or msg.is_fd:
-            self._reject(entry.name, "frame_type")
-            return None
-        data = msg.data
-        if len(data) != entry.dlc or msg.dlc != entry.dlc:
-            self._reject(entry.name, "dlc")
-            return None
-        data = bytes(data)
-        signals = entry.decode(data, decode_choices=False)
-        zeroed = bytearray(data)
-        zeroed[entry.crc_index] = 0
-        if e2e.crc8_update(entry.prefix, zeroed) ^ e2e.CRC_XOR_OUT != signals["crc"]:
-            self._reject(entry.name, "crc")
-            return None
-        alive = signals["alive"]
+        alive = chk.alive
         last = self._last.get(fid)
         self._last[fid] = alive
         if last is not None:
             delta = (alive - last) % e2e.ALIVE_MODULO
             if delta == 0:
-                self._reject(entry.name, "counter_repeat")
+                self._reject(chk.name, "counter_repeat")
                 return None
             if delta > self.max_delta:
-                self._reject(entry.name, "counter_skip")
+                self._reject(chk.name, "counter_skip")
                 return None
-        for name, lo, hi, allowed in entry.checks:
-            v = signals[name]
-            if v < lo or v > hi or (allowed is not None and v not in allowed):
-                self._reject(entry.name, "out_of_range")
-                return None
+        if not chk.in_range:
+            self._reject(chk.name, "out_of_range")
+            return None
         self.accepted += 1
-        return DecodedFrame(entry.name, fid, entry.kind, entry.node, entry.index, signals, msg.timestamp)
+        return chk.frame

@@ -4,7 +4,11 @@ Why one bank instead of 24 bus participants: 24 python-can handles on one bus ea
 in Python, which two cores cannot keep up with. The bank is fed every frame from ONE bus handle and
 dispatches by frame ID to the nodes whose acceptance filter holds that ID (what each node's CAN
 controller hardware filter would pass); each node then runs its own receiver, state machine and
-watchdog. The 1 kHz part of all nodes runs vectorised in ``NodeHardware``.
+watchdog. What depends on the frame alone (frame type, DLC, CRC, decoding, value ranges) is checked
+once per frame here (``dbc.receiver.FrameCheck``) instead of once per node: 24 cantools decodes of
+every SYNC were most of the frame path. Each node's receiver still applies its own acceptance filter
+and alive-counter policy to that result and counts exactly as if it had checked the frame alone.
+The 1 kHz part of all nodes runs vectorised in ``NodeHardware``.
 
 Coupling with the plant (which owns the chambers)::
 
@@ -19,6 +23,8 @@ firmware's logic; the firmware has to detect the fault itself, as on the real ar
 """
 
 from __future__ import annotations
+
+import math
 
 import can
 import numpy as np
@@ -41,6 +47,7 @@ class NodeBank:
     def __init__(self, cfg: NodeConfig | None = None, protocol: Protocol | None = None) -> None:
         self.cfg = cfg or load_config()
         self.protocol = protocol or load_protocol()
+        self._check = self.protocol.frame_checker.check
         self.hardware = NodeHardware(self.cfg)
         self.n = self.hardware.n
         self.time = 0.0
@@ -85,12 +92,15 @@ class NodeBank:
         local = self._local
         next_event = self._next_event
         silent = self._silent if self._any_silent else None
+        # Frame type, DLC, CRC, decode and ranges depend on the frame alone: check them once here, not
+        # in each of the up to 24 receivers; each node still runs its own counter policy and counts.
+        checked = None if msg.is_error_frame else self._check(msg)
         for node in targets:
             i = node.i
             if silent is not None and silent[i]:
                 self.undelivered[i] += 1
                 continue
-            node.on_frame(msg, local[i], t)
+            node.on_frame(msg, local[i], t, checked)
             next_event[i] = node.next_event_local
 
     def drain(self) -> list[can.Message]:
@@ -115,10 +125,10 @@ class NodeBank:
         Returns kg/s into each chamber (shape (24,)), the time average over the step.
         """
         p = np.asarray(chamber_gauge_pa, dtype=float)
-        if p.shape != (self.n,) or not np.isfinite(p.sum()):  # one reduction: NaN/inf anywhere
+        if p.shape != (self.n,) or not math.isfinite(p.sum()):  # one reduction: NaN/inf anywhere
             raise BenchError(f"chamber_gauge_pa must be {self.n} finite gauge pressures in Pa, "
                              f"got shape {p.shape}")
-        if not np.isfinite(dt) or dt < 0:
+        if not math.isfinite(dt) or dt < 0:  # math, not numpy: a scalar check on every plant step
             raise BenchError(f"dt must be a finite time step >= 0 s, got {dt!r}")
         hw = self.hardware
         mdot = hw.advance(self.time, dt, p)

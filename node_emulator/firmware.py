@@ -41,6 +41,7 @@ from node_emulator.regulator import CLOSED, REGULATE, VENT
 
 if TYPE_CHECKING:
     from dbc.protocol import Protocol
+    from dbc.receiver import FrameCheck
     from node_emulator.config import NodeConfig
     from node_emulator.hardware import NodeHardware
 
@@ -61,6 +62,8 @@ HW_BITS = LATCHED | SELF_CLEARING_HW
 # (bit, EMCY error code) in bit order: the EMCY of each newly set bit.
 EMCY_CODES: tuple[tuple[int, EmcyErrorCode], ...] = tuple((int(f), EmcyErrorCode[f.name]) for f in FaultFlag)
 NEVER = float("inf")
+BOOT = NodeState.BOOT
+OPERATIONAL = NodeState.OPERATIONAL
 
 
 class NodeFirmware:
@@ -77,6 +80,9 @@ class NodeFirmware:
         self.targets_message = targets_name(k + 1)
         self.target_signal = TARGET_SIGNALS[slot]
         self._proto = proto
+        # The config is frozen: the per-frame path reads these plain attributes, not attribute chains.
+        self._min_kpa, self._max_kpa = cfg.limits.min_kpa, cfg.limits.max_kpa
+        self._hold_after_s, self._safe_after_s = cfg.watchdog.hold_after_s, cfg.watchdog.safe_after_s
         self._accept = (ESTOP, NMT, SYNC, self.targets_message)
         self.accept_ids: frozenset[int] = frozenset(proto.message(name).frame_id for name in self._accept)
         self.tx_ids: frozenset[int] = frozenset(
@@ -132,13 +138,21 @@ class NodeFirmware:
     @property
     def next_event_local(self) -> float:
         """Local time of this node's next timer (boot end, heartbeat, watchdog, e2e flag clear)."""
-        nxt = min(self.next_heartbeat_local, self.e2e_clear_local)
-        if self._emcy_pending:
-            nxt = min(nxt, self._emcy_allowed_local)
-        if self.state == NodeState.BOOT:
-            nxt = min(nxt, self.boot_done_local)
-        elif self.state == NodeState.OPERATIONAL:
-            nxt = min(nxt, self._watchdog_hold_local, self._watchdog_safe_local)
+        # Plain comparisons instead of min(): the bank reads this after every frame of every node.
+        nxt = self.next_heartbeat_local
+        if self.e2e_clear_local < nxt:
+            nxt = self.e2e_clear_local
+        if self._emcy_pending and self._emcy_allowed_local < nxt:
+            nxt = self._emcy_allowed_local
+        state = self.state
+        if state == BOOT:
+            if self.boot_done_local < nxt:
+                nxt = self.boot_done_local
+        elif state == OPERATIONAL:
+            if self._watchdog_hold_local < nxt:
+                nxt = self._watchdog_hold_local
+            if self._watchdog_safe_local < nxt:
+                nxt = self._watchdog_safe_local
         return nxt
 
     def on_time(self, local: float, t: float) -> None:
@@ -175,18 +189,23 @@ class NodeFirmware:
             self._enter(NodeState.FAULT, local, f"hardware fault {FaultFlag(self.flags & LATCHED)!r}")
 
     # -- frames in -------------------------------------------------------------------------------
-    def on_frame(self, msg: can.Message, local: float, t: float) -> None:
-        """Check one frame through this node's receiver and act on it (never raises on bad input)."""
+    def on_frame(self, msg: can.Message, local: float, t: float, checked: FrameCheck | None = None) -> None:
+        """Check one frame through this node's receiver and act on it (never raises on bad input).
+
+        ``checked``: the frame-intrinsic checks of ``msg`` already run once by the bank for every node
+        (see ``dbc.receiver.FrameCheck``); this node's receiver still applies its own acceptance
+        filter, alive-counter policy and counts.
+        """
         self._local = local
         rx = self.rx
-        frame = rx.receive(msg)
+        frame = rx.receive(msg, checked)
         if frame is None:
-            if rx.received - rx.accepted - rx.filtered != self._rejected_seen:  # dropped by a check
-                self._rejected_seen = rx.received - rx.accepted - rx.filtered
+            if rx.rejected_total != self._rejected_seen:  # dropped by a check, not filtered
+                self._rejected_seen = rx.rejected_total
                 self._raise(E2E_ERRORS, t)
                 self.e2e_clear_local = local + self.cfg.faults.e2e_clear_after_s
             return
-        if self.state == NodeState.BOOT:
+        if self.state == BOOT:
             return  # the self-test is running: frames are checked and counted, not acted on
         kind = frame.kind
         if kind == "HOST_SYNC":
@@ -201,17 +220,17 @@ class NodeFirmware:
             self._enter(NodeState.SAFE, local, f"HOST_ESTOP reason {int(frame.signals['reason'])}")
 
     def _on_target(self, value_kpa: float, local: float, t: float) -> None:
-        lim = self.cfg.limits
-        clamped = min(max(value_kpa, lim.min_kpa), lim.max_kpa)
+        clamped = min(max(value_kpa, self._min_kpa), self._max_kpa)
         if clamped != value_kpa:
             self._raise(TARGET_CLAMPED, t)
         else:
             self.flags &= ~TARGET_CLAMPED
         self.last_target_kpa = clamped
         self.last_target_local = local
-        if self.state == NodeState.OPERATIONAL:
+        if self.state == OPERATIONAL:
             self.flags &= ~WATCHDOG_HOLD
-            self._arm_watchdog(local)
+            self._watchdog_hold_local = local + self._hold_after_s  # _arm_watchdog(local), inlined
+            self._watchdog_safe_local = local + self._safe_after_s
             self.hw.regulator.target_kpa[self.i] = clamped
 
     def _on_nmt(self, cmd: NmtCommand, local: float, t: float) -> None:
@@ -286,11 +305,14 @@ class NodeFirmware:
     # -- frames out ----------------------------------------------------------------------------------
     def _status(self, t: float) -> None:
         measured, command = self.hw.snapshot()
-        pressure = min(max(measured[self.i], 0.0), self._status_max_kpa)
-        valve = min(max(command[self.i], -1.0), 1.0)
+        pressure = measured[self.i]
+        pressure = 0.0 if pressure < 0.0 else (self._status_max_kpa if pressure > self._status_max_kpa
+                                               else pressure)
+        valve = command[self.i]
+        valve = -1.0 if valve < -1.0 else (1.0 if valve > 1.0 else valve)
         self.outbox.append(self._status_tx._encode_trusted(
             {"pressure": pressure, "valve_cmd": valve, "state": int(self.state),
-             "fault": int(bool(self.flags))}, t))
+             "fault": 1 if self.flags else 0}, t))
         self.sent["status"] += 1
 
     def _heartbeat(self, local: float, t: float) -> None:

@@ -130,7 +130,7 @@ def test_safe_is_never_left_without_start_or_reset(proto, cfg, data):
         node.on_frame(msg, 0.06, bank.time)
         bank.advance(data.draw(st.sampled_from([1e-4, 1e-3, 0.05])), np.full(24, 30e3))
         if node.rx.accepted > before and msg.arbitration_id == proto.message("HOST_NMT").frame_id:
-            sig = proto.message("HOST_NMT").decode(bytes(msg.data))
+            sig = proto.message("HOST_NMT").decode(bytes(msg.data), decode_choices=False)
             if int(sig["command"]) in exits and int(sig["node_id"]) in (0, 12):
                 return  # an explicit exit command arrived: the property holds up to here
         assert node.state == NodeState.SAFE
