@@ -22,7 +22,9 @@ they are counted (``echoes_ignored``) and never fed into the wire model a second
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -53,8 +55,9 @@ class EmulatedArm:
                  stuffing: str | None = None, with_mocap: bool = True) -> None:
         self.plant = ArmPlant(arm)
         self.bank = NodeBank(nodes, protocol)
-        self.coupled = NodeDrivenPlant(self.plant, self.bank)  # switches the plant to the valve source
         self.bus = BenchBus(self.bank, scenario, bitrate, stuffing)
+        # The plant-node coupling (valve source, one step) is the plant's; the nodes move behind the wire.
+        self.coupled = NodeDrivenPlant(self.plant, self.bank, advance=self.bus.advance)
         self.scenario = self.bus.faults.scenario
         self.mocap = MocapEmulator(mocap) if with_mocap else None
         self._mocap_out: list[MocapFrame] = []
@@ -71,7 +74,7 @@ class EmulatedArm:
 
     def step(self) -> None:
         p = self.plant
-        p.step(self.bus.advance(p.dt, p.chamber_gauge_pa))
+        self.coupled.step()
         np.maximum(self.max_chamber_pa, p.chamber_gauge_pa, out=self.max_chamber_pa)
         if self.mocap is not None:
             t = self.bank.time
@@ -113,7 +116,12 @@ class BenchRunner:
         self.frames_to_bus = 0
         self.mocap_sent = 0
         self.echoes_ignored = 0
+        # Error frames carry no sender ID: those the bench sent come back as echoes (udp_multicast) and
+        # are recognised by count -- the host never sends one.
+        self._error_echoes_due = 0
         self._epoch: float | None = None  # wall clock (time.time()) at simulation time 0, real-time only
+        self._last_arrival = -math.inf  # simulation time of the previous frame from the host
+        self.pacing: dict[str, float] = {}  # figures of the last run_chunks
         self._frames = arm.bus.frames
 
     def step(self) -> None:
@@ -128,6 +136,7 @@ class BenchRunner:
             except can.CanError as exc:
                 raise UmarmError(f"bench bus: cannot send 0x{msg.arbitration_id:03X}: {exc}") from None
             self.frames_to_bus += 1
+            self._error_echoes_due += msg.is_error_frame
             if trace is not None:
                 trace(can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
                                   is_extended_id=msg.is_extended_id, is_error_frame=msg.is_error_frame,
@@ -140,24 +149,37 @@ class BenchRunner:
 
     def _take(self, msg: can.Message) -> bool:
         """Hand one frame from the bus to the arm; False for an echo of the bench's own frames."""
+        if msg.is_error_frame and self._error_echoes_due > 0:
+            self._error_echoes_due -= 1
+            self.echoes_ignored += 1
+            return False
         if not msg.is_error_frame and self._frames.info(msg.arbitration_id).direction == NODES_TO_HOST:
             self.echoes_ignored += 1
             return False
         self.frames_from_bus += 1
         if self.trace is not None:
             self.trace(msg)
-        self.arm.from_host(msg, self._arrival(msg))
+        # Never before the previous frame: the bus delivered them in this order, and each run re-anchors
+        # the epoch, so after a lag a later frame could otherwise map to an earlier time and overtake one
+        # of its own ID on the wire (a counter error the host never made).
+        t = self._arrival(msg)
+        t = max(self.arm.time if t is None else t, self._last_arrival)
+        self._last_arrival = t
+        self.arm.from_host(msg, t)
         return True
 
-    def wait_for_host(self, timeout_s: float) -> bool:
+    def wait_for_host(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> bool:
         """Block (no CPU, simulation time stopped) until the host's first frame arrives; True if it did.
 
         Why: a host process starting up (imports, model set-up) and a bench already pacing in real
         time compete for the same cores; nodes powered when the host appears see no such start-up lag.
+        ``stop()`` returning True gives up early (a host in the same process that failed to start).
         """
         deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:
-            msg = self.bus.recv(timeout=min(left, 0.5))
+            if stop is not None and stop():
+                return False
+            msg = self.bus.recv(timeout=min(left, 0.1 if stop is not None else 0.5))
             if msg is not None and self._take(msg):
                 return True
         return False
@@ -178,6 +200,27 @@ class BenchRunner:
             return run_realtime(self.step, dt, seconds, chunk_s=dt)
         self._epoch = None
         return run_lockstep(self.step, dt, round(seconds / dt))
+
+    def run_chunks(self, seconds: float = math.inf, chunk_s: float = 1.0,
+                   stop: Callable[[], bool] | None = None) -> dict[str, float]:
+        """Real-time run in chunks until ``seconds`` or ``stop()``; the pacing figures summed over chunks.
+
+        Why chunks: a run can end cleanly between two chunks (Ctrl-C, or the host in the same process
+        stopping) and still report; each chunk re-anchors to the wall clock, so ``max_lag_ms`` is the
+        worst lag within a chunk.
+        """
+        # Kept on self and updated per chunk, so a run ended by an exception (Ctrl-C) still has its figures.
+        self.pacing = pacing = {"sim_time_s": 0.0, "busy_s": 0.0, "max_lag_ms": 0.0, "late_steps": 0}
+        remaining = seconds
+        while remaining > 0 and not (stop is not None and stop()):
+            chunk = min(remaining, chunk_s)
+            rep = self.run(chunk, realtime=True)
+            pacing["sim_time_s"] += rep.sim_time_s
+            pacing["busy_s"] += rep.busy_time_s
+            pacing["max_lag_ms"] = max(pacing["max_lag_ms"], rep.max_lag_s * 1e3)
+            pacing["late_steps"] += rep.late_chunks
+            remaining -= chunk
+        return pacing
 
     def report(self) -> dict[str, object]:
         out = self.arm.report()

@@ -20,7 +20,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from host.errors import UmarmError
-from host.pose_format import MocapFormatError, decode
+from host.pose_format import MocapFormatError, MocapFrame, decode
 
 
 class PoseError(UmarmError):
@@ -58,12 +58,14 @@ class PoseSource:
         self.sock.setblocking(False)
         self.port = int(self.sock.getsockname()[1])  # the real port when the URL asked for port 0
         self.q: np.ndarray | None = None
+        self.frame: MocapFrame | None = None  # the newest whole datagram (tip and link poses too)
         self.sequence: int | None = None
         self.timestamp_us = 0
         self.received_at = -np.inf
         self.datagrams = 0
         self.bad_datagrams = 0
         self.stale_datagrams = 0
+        self.missing = 0  # sequence gaps: samples the source numbered but that never arrived
         self.last_error = ""
 
     def poll(self) -> bool:
@@ -90,7 +92,10 @@ class PoseSource:
                 self.bad_datagrams += 1
                 self.last_error = f"datagram carries {q.size} joint angles, expected 12"
                 continue
+            if self.sequence is not None:
+                self.missing += (seq - self.sequence) % 2**32 - 1
             self.q = q
+            self.frame = frame
             self.sequence = seq
             self.timestamp_us = frame.timestamp_us
             self.received_at = self.clock()
@@ -108,6 +113,7 @@ class PoseSource:
             "datagrams": self.datagrams,
             "bad_datagrams": self.bad_datagrams,
             "stale_datagrams": self.stale_datagrams,
+            "missing": self.missing,
             "last_sequence": self.sequence,
             "last_error": self.last_error,
         }

@@ -6,11 +6,13 @@ clock, and returns each valve's mean mass flow; the plant then integrates its ch
 and their volume change. The plant never sees a valve, the nodes never see the arm.
 
 Frames: ``receive`` hands a bus frame to the bank (dispatch by ID inside the bank), ``drain`` returns
-what the nodes sent. Whoever owns the bus (the HIL bench, or ``CyclicTargets`` for experiments that
-only need pressures held) moves them; the plant has no bus of its own.
+what the nodes sent. Whoever owns the bus (the bench, ``bench.runner.EmulatedArm``, or ``CyclicTargets``
+for experiments that only need pressures held) moves them; the plant has no bus of its own.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import can
 import numpy as np
@@ -21,14 +23,22 @@ from node_emulator.bank import NodeBank
 from node_emulator.config import NodeConfig
 from plant.arm_plant import ArmPlant
 
+Advance = Callable[[float, np.ndarray], np.ndarray]  # (dt, chamber gauge Pa) -> mean valve mass flow kg/s
+
 
 class NodeDrivenPlant:
-    """An ArmPlant whose chambers are driven by a NodeBank (firmware, sensor, PID, valve per node)."""
+    """An ArmPlant whose chambers are driven by a NodeBank (firmware, sensor, PID, valve per node).
+
+    ``advance`` is what moves the nodes through one plant step; by default ``bank.advance``. The bench
+    passes ``BenchBus.advance`` (the same bank behind the wire model and the fault injector), so the
+    coupling contract lives here once whichever way the frames travel.
+    """
 
     def __init__(self, plant: ArmPlant, bank: NodeBank | None = None, config: NodeConfig | None = None,
-                 protocol: Protocol | None = None) -> None:
+                 protocol: Protocol | None = None, advance: Advance | None = None) -> None:
         self.plant = plant
         self.bank = bank or NodeBank(config, protocol)
+        self.advance: Advance = advance or self.bank.advance
         plant.use_valves()
 
     def receive(self, msg: can.Message) -> None:
@@ -39,7 +49,7 @@ class NodeDrivenPlant:
 
     def step(self) -> None:
         p = self.plant
-        p.step(self.bank.advance(p.dt, p.chamber_gauge_pa))
+        p.step(self.advance(p.dt, p.chamber_gauge_pa))
 
 
 class CyclicTargets:

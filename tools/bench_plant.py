@@ -15,16 +15,18 @@ Speed figures live here and not in tests: they depend on the machine and its loa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 
 import numpy as np
 
 from host.model import load_arm
+from host.pose_source import PoseSource
 from node_emulator.regulator import REGULATE
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig
 from plant.mocap_stream import MocapStream
-from plant.mocap_udp import MocapReader, MocapSender
+from plant.mocap_udp import MocapSender
 from plant.node_coupling import NodeDrivenPlant, RegulatedPlant
 from plant.pacing import run_lockstep, run_realtime
 
@@ -55,7 +57,8 @@ def main() -> None:
         plant.set_ideal_pressures(target)
         rtf_ideal = _lockstep(plant.step, dt, args.seconds)
 
-        with MocapReader(port=0) as reader, MocapSender(port=reader.port) as sender:
+        reader = PoseSource("udp://127.0.0.1:0")  # the host's pose source, as on the real arm
+        with contextlib.closing(reader), MocapSender(port=reader.port) as sender:
             plant = ArmPlant(arm, timestep_s=dt)
             plant.set_ideal_pressures(target)
             stream = MocapStream(plant, sender, MocapConfig())

@@ -15,7 +15,7 @@ from host.errors import UmarmError
 
 # name -> (module, one-line help). Add a line here when a subcommand lands.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("tools.cmd_demo", "run the main job: the model demo (posture and tip-compliance ellipsoid PNG)"),
+    "demo": ("tools.cmd_demo", "the main job: the paper's figure-8, real host vs emulated arm, one process"),
     "compliance": ("tools.cmd_compliance", "tip compliance, stiffness and compliance Jacobian at a state"),
     "bus-report": ("tools.cmd_bus_report", "worst-case CAN bus load and response times (Davis 2007)"),
     "dbc-c": ("tools.cmd_dbc_c", "generate C pack/unpack code for the valve firmware"),
@@ -30,6 +30,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  "reconfiguration study (paper Fig. 8): baseline vs S-curve isotropy at q = 0"),
     "ic-benchmark": ("tools.cmd_ic_benchmark",
                      "static IC benchmark (paper Table I): iterative IK+IC vs differential evolution"),
+    "figure8": ("tools.cmd_figure8", "figure-8 with compliance switching (paper Fig. 5): iterative vs DE"),
+    "replay": ("tools.cmd_replay", "replay a CAN trace's pressure targets into the plant (paper Fig. 7)"),
+    "compare": ("tools.cmd_compare", "compare two run folders' metrics side by side, with differences"),
 }
 
 

@@ -64,19 +64,10 @@ def run(args: argparse.Namespace) -> int:
           + ("" if math.isinf(seconds) else f", {seconds:g} s") + (f", mocap to {args.pose}" if pose else ""),
           flush=True)
     interrupted = False
-    pacing = {"sim_time_s": 0.0, "busy_s": 0.0, "max_lag_ms": 0.0, "late_steps": 0}
     try:
         if args.wait_for_host > 0 and not runner.wait_for_host(args.wait_for_host):
             raise UmarmError(f"--wait-for-host {args.wait_for_host:g}: no frame from a host on {args.bus}")
-        remaining = seconds
-        while remaining > 0:  # chunks of 1 s so Ctrl-C ends a run cleanly with its report
-            chunk = min(remaining, 1.0)
-            rep = runner.run(chunk, realtime=True)
-            pacing["sim_time_s"] += rep.sim_time_s
-            pacing["busy_s"] += rep.busy_time_s
-            pacing["max_lag_ms"] = max(pacing["max_lag_ms"], rep.max_lag_s * 1e3)
-            pacing["late_steps"] += rep.late_chunks
-            remaining -= chunk
+        runner.run_chunks(seconds, 1.0)  # chunks of 1 s so Ctrl-C ends a run cleanly with its report
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -88,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     report = runner.report()
     report["interrupted"] = interrupted
     # Real-time health: how far behind the wall clock the bench fell (a lagging bench delays replies).
+    pacing = runner.pacing or {"sim_time_s": 0.0, "busy_s": 0.0, "max_lag_ms": 0.0, "late_steps": 0}
     report["pacing"] = pacing
     if out is not None:
         (out / "bench_report.json").write_text(json.dumps(report, indent=2), encoding="utf-8")

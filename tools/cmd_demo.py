@@ -1,93 +1,209 @@
-"""``umarm demo``: the README's main job.
+"""``umarm demo``: the README's main job -- the whole system running the paper's figure-8.
 
-Until the full bench runs end to end, the demo shows the arm model itself: both morphologies at their
-documented mid-pressure equilibrium, the skeleton and the tip-compliance ellipsoid (the tip displacement
-under a 1 N force in every direction, so its semi-axes are the principal compliances in metres), written
-as a PNG with a ``summary.json`` into a run folder.
+    umarm demo [--cycles 3] [--period S] [--arm baseline] [--out DIR] [--json]
+
+The real host program (``HostApp``, what ``umarm host`` runs) drives the emulated arm (MuJoCo plant, 24
+valve-node firmwares, mocap emulation, CAN wire timing model) in one process on python-can's ``virtual``
+bus (``bench.system.run_system``): the shipped ``figure8`` task with the compliance profile switching
+every half-loop, ``--cycles``/``--period`` overriding the task file. A progress bar goes to stderr; the
+run folder gets the CAN trace, the rerun ``.rrd``, PNG plots (tip path vs target, compliance error,
+energy, pressures) and ``summary.json`` (the host's summary plus ``system`` and ``demo`` sections).
+
+Exit code: the host's (0 task finished; 3 it stopped safely on a fault -- the summary says why).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import math
 import sys
+import time
+from pathlib import Path
+from typing import Any
 
-import numpy as np
-
-from tools.run_dir import make_run_dir
-
-ARMS = ("baseline", "s_curve")
+DEMO_KEYS = ("run_dir", "trace", "rrd", "position_rmse_mm", "compliance_error", "energy_J_mean",
+             "loop_rate_hz", "deadline_misses", "bus_load")
+# Supervision tolerance in the demo (100 ms at 150 Hz): host and bench share one process and the GIL
+# (together ~0.75 of a core, docs/bench.md), and on a busy machine the bench thread stalls for tens of
+# ms, which is not a lost valve. The real arm and the HIL suite keep their own settings.
+DEMO_LOST_AFTER_CYCLES = 15
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cycles", type=float, default=3.0, help="figure-8 loops (default 3, as the paper)")
+    parser.add_argument("--period", type=float, metavar="S",
+                        help="seconds per loop (default: the task file's, 12 s); the compliance profile "
+                             "switches every half period")
+    parser.add_argument("--arm", default="baseline",
+                        help="arm morphology: baseline, s_curve or a TOML path (default baseline)")
     parser.add_argument("--out", metavar="RUN_DIR", help="run folder (default: runs/demo-<UTC time>)")
-    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--json", action="store_true",
+                        help=f"print only the summary as one JSON object ({', '.join(DEMO_KEYS)})")
 
 
-def _ellipsoid_surface(center: np.ndarray, C_x: np.ndarray, n: int = 24) -> tuple[np.ndarray, ...]:
-    """Points C_x f for unit forces f: the set of tip displacements under 1 N."""
-    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2))
-    f = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
-    pts = f @ C_x.T + center
-    return pts[..., 0], pts[..., 1], pts[..., 2]
+class ProgressBar:
+    """A one-line bar on stderr (redrawn at most 5 times a second); plain lines when stderr is a file."""
+
+    def __init__(self, label: str, stream: Any = None) -> None:
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last = -1.0
+        self._last_decile = -1
+
+    def __call__(self, done: float, total: float) -> None:
+        frac = min(max(done / total, 0.0), 1.0) if total > 0 else 1.0
+        now = time.monotonic()
+        if self.tty:
+            if now - self._last < 0.2 and frac < 1.0:
+                return
+            self._last = now
+            n = int(frac * 30)
+            self.stream.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {done:5.1f}/{total:.1f} s")
+            self.stream.flush()
+        elif int(frac * 10) > self._last_decile:
+            self._last_decile = int(frac * 10)
+            self.stream.write(f"{self.label}: {done:.1f}/{total:.1f} s ({frac * 100:.0f} %)\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self._last >= 0:
+            self.stream.write("\n")
+            self.stream.flush()
 
 
-def run(args: argparse.Namespace) -> int:
+def demo_summary(run: Any) -> dict[str, Any]:
+    """The demo's figures (exactly ``DEMO_KEYS``) from a ``bench.system.SystemRun``."""
+    m, timing, system = run.summary["metrics"], run.summary["timing"], run.summary["system"]
+    return {
+        "run_dir": str(run.run_dir),
+        "trace": str(run.trace),
+        "rrd": None if run.rrd is None else str(run.rrd),
+        "position_rmse_mm": m["tip_rmse_mm"],
+        "compliance_error": m["compliance_error_mean"],
+        "energy_J_mean": m["system_energy_mean_j"],
+        "loop_rate_hz": system["loop_rate_hz"],
+        "deadline_misses": timing["deadline_misses"],
+        "bus_load": system["bus_load"],
+    }
+
+
+def _read_state(path: Path) -> dict[str, list[float]]:
+    """state.csv as columns of floats (empty cells -> nan); the profile column is skipped."""
+    cols: dict[str, list[float]] = {}
+    with path.open(newline="") as fh:
+        for row in csv.DictReader(fh):
+            for k, v in row.items():
+                if k == "profile":
+                    continue
+                cols.setdefault(k, []).append(float(v) if v not in ("", None) else math.nan)
+    return cols
+
+
+def write_plots(state_csv: Path, out: Path) -> list[Path]:
+    """Tip path vs target, compliance error, energy and pressures as PNGs; returns the files written."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
-    from host.model import load_arm
+    c = {k: np.asarray(v) for k, v in _read_state(state_csv).items()}
+    if not c or c["t_s"].size == 0:
+        return []
+    t = c["t_s"]
+    files = []
 
-    run_dir = make_run_dir("demo", args.out)
-    fig = plt.figure(figsize=(11, 5.5))
-    summary: dict[str, object] = {"run_dir": str(run_dir)}
-    for k, name in enumerate(ARMS):
-        arm = load_arm(name)
-        q, p = arm.default_state()
-        st = arm.evaluate(q, p)
-        frames, tip = arm.fk(q)
-        chain = np.vstack([frames[:, :3, 3], tip[None, :]])
-        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
-        ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], "-o", color="0.2", lw=3, ms=4, label="links")
-        X, Y, Z = _ellipsoid_surface(tip, st.C_x)
-        ax.plot_surface(X, Y, Z, color="tab:orange", alpha=0.35, linewidth=0)
-        ax.set_title(
-            f"{name}: isotropy {st.isotropy:.2f}\n"
-            f"principal compliance {', '.join(f'{c:.3f}' for c in st.principal_compliance)} m/N"
-        )
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
-        lo = np.minimum(chain.min(axis=0), [X.min(), Y.min(), Z.min()])
-        hi = np.maximum(chain.max(axis=0), [X.max(), Y.max(), Z.max()])
-        mid, half = (lo + hi) / 2, max((hi - lo).max() / 2, 0.1)
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_zlim(mid[2] - half, mid[2] + half)
-        summary[name] = {
-            "tip_m": tip.tolist(),
-            "principal_compliance_m_per_N": st.principal_compliance.tolist(),
-            "isotropy": float(st.isotropy),
-            "energy_J": float(st.energy_J),
-            "pressures_kPa": (p / 1e3).tolist(),
-        }
-    fig.suptitle("umarm model at the mid-pressure equilibrium (q = 0): tip displacement under 1 N")
+    fig, ax = plt.subplots(figsize=(6, 5))
+    ax.plot(c["x_x"] * 1e3, c["x_y"] * 1e3, color="tab:blue", lw=0.6, alpha=0.6,
+            label="measured tip (mocap, with its noise)")
+    ax.plot(c["x_d_x"] * 1e3, c["x_d_y"] * 1e3, "--", color="k", lw=1.5, label="target")
+    ax.set(xlabel="x [mm]", ylabel="y [mm]", title="tip path vs target (horizontal plane)")
+    ax.axis("equal")
+    ax.legend()
+    files.append(_save(fig, out / "tip_path.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(t, c["compliance_err"], color="tab:red")
+    ax.set(xlabel="t [s]", ylabel="compliance error", title="tip compliance error (measured vs target)")
+    files.append(_save(fig, out / "compliance_error.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(t, c["energy_j"], color="tab:green")
+    ax.set(xlabel="t [s]", ylabel="system energy [J]", title="system energy sum p_i V_i")
+    files.append(_save(fig, out / "energy.png"))
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for k, ax in enumerate(axes):
+        for i in range(12 * k, 12 * k + 12):
+            (line,) = ax.plot(t, c[f"p{i:02d}_kpa"], lw=0.8)
+            ax.plot(t, c[f"p_cmd{i:02d}_kpa"], "--", lw=0.6, color=line.get_color())
+        ax.set(ylabel="pressure [kPa]", title=f"muscles {12 * k}..{12 * k + 11}: measured (solid), "
+                                              "commanded (dashed)")
+    axes[-1].set_xlabel("t [s]")
+    files.append(_save(fig, out / "pressures.png"))
+    return files
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
-    png = run_dir / "model_compliance.png"
-    fig.savefig(png, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
-    summary["plot"] = str(png)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from bench.system import figure8_task, raised_priority, run_system
+    from host.config import HostConfig
+    from host.errors import UmarmError
+    from host.logging.run_folder import RunFolder
+    from host.model.arm import load_arm
+
+    if not (math.isfinite(args.cycles) and args.cycles > 0):
+        raise UmarmError(f"--cycles {args.cycles:g}: expected a positive number of loops")
+    if args.period is not None and not (math.isfinite(args.period) and args.period > 0):
+        raise UmarmError(f"--period {args.period:g}: expected a positive number of seconds")
+    task = figure8_task(args.cycles, args.period)
+    arm = load_arm(args.arm)  # every input checked before the run folder exists
+    base = HostConfig()
+    cfg = replace(base, supervision=replace(base.supervision, lost_after_cycles=DEMO_LOST_AFTER_CYCLES))
+    folder = RunFolder.create(args.out, command="demo")
+    bar = ProgressBar(f"umarm demo: {task.name}")
+    print(f"umarm demo: {args.cycles:g} figure-8 loop(s) of {task.trajectory.period_s:g} s on arm "
+          f"{args.arm!r}, {task.duration_s:g} s in all; run folder {folder.root}", file=sys.stderr)
+    try:
+        with raised_priority() as nice:
+            result = run_system(arm, task, folder.root, progress=bar, host_config=cfg)
+    finally:
+        bar.close()
+    summary = demo_summary(result)
+    plots = write_plots(result.state_log, result.run_dir)
+    full = dict(result.summary)
+    full["demo"] = {**summary, "plots": [str(p) for p in plots], "cycles": args.cycles,
+                    "period_s": task.trajectory.period_s,
+                    "supervision_lost_after_cycles": DEMO_LOST_AFTER_CYCLES, "nice": nice}
+    (result.run_dir / "summary.json").write_text(json.dumps(full, indent=2), encoding="utf-8")
     if args.json:
         print(json.dumps(summary))
-        return 0
-    for name in ARMS:
-        s = summary[name]
-        assert isinstance(s, dict)
-        pc = ", ".join(f"{c:.4f}" for c in s["principal_compliance_m_per_N"])
-        print(f"{name:9s} tip {np.round(s['tip_m'], 3)} m  principal compliance [{pc}] m/N  "
-              f"isotropy {s['isotropy']:.3f}  energy {s['energy_J']:.1f} J")
-    print(f"wrote {png} and {run_dir / 'summary.json'}", file=sys.stderr)
-    return 0
+    else:
+        def fmt(v: Any, spec: str) -> str:
+            return "n/a" if v is None else format(v, spec)
+
+        print(f"tip RMSE            {fmt(summary['position_rmse_mm'], '.1f')} mm   "
+              "(paper, iterative: 70.5 mm)")
+        print(f"compliance error    {fmt(summary['compliance_error'], '.3f')}      (paper: 0.064)")
+        print(f"mean system energy  {fmt(summary['energy_J_mean'], '.0f')} J     (paper: 287 J)")
+        print(f"loop rate           {fmt(summary['loop_rate_hz'], '.1f')} Hz, deadline misses "
+              f"{summary['deadline_misses']}")
+        load = summary["bus_load"]
+        print(f"measured bus load   {fmt(None if load is None else load * 100, '.1f')} %")
+        print(f"run folder          {result.run_dir} (trace, run.rrd, plots, summary.json)")
+    if result.exit_code != 0:
+        print(f"umarm demo: the host stopped early: {result.summary.get('stop_cause')}", file=sys.stderr)
+    return result.exit_code

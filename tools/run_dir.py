@@ -1,30 +1,15 @@
-"""Run folders: every command that records something writes into one folder per run.
+"""Run folders for tools: a thin alias of ``host.logging.run_folder.RunFolder.create`` (the one helper).
 
-One helper so that every command names and creates its folder the same way (``runs/<command>-<UTC time>``
-under the current directory unless ``--out`` says otherwise), and so a second run never overwrites a first.
+Kept so existing ``make_run_dir`` callers keep working; new code calls ``RunFolder.create`` directly.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 from pathlib import Path
 
-from host.errors import UmarmError
+from host.logging.run_folder import RunFolder
 
 
 def make_run_dir(command: str, out: str | Path | None = None) -> Path:
-    """Create and return the run folder; ``out`` wins when given (created if missing)."""
-    if out is not None:
-        path = Path(out)
-    else:
-        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
-        path = Path("runs") / f"{command}-{stamp}"
-        n = 1
-        while path.exists():
-            n += 1
-            path = Path("runs") / f"{command}-{stamp}-{n}"
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UmarmError(f"cannot create run folder {path}: {exc.strerror}") from exc
-    return path
+    """Create and return the run folder (``out`` when given, else ``runs/<command>-<UTC time>``)."""
+    return RunFolder.create(out, command=command).root

@@ -14,8 +14,18 @@ class RunFolder:
     root: Path
 
     @classmethod
-    def create(cls, out: str | None) -> RunFolder:
-        root = Path(out) if out else Path("runs") / time.strftime("host-%Y%m%d-%H%M%S")
+    def create(cls, out: str | Path | None, command: str = "host") -> RunFolder:
+        """``out`` (created if missing), else a new ``runs/<command>-<UTC time>[-n]`` that never
+        overwrites an earlier run. One helper for every command that records something."""
+        if out:
+            root = Path(out)
+        else:
+            stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+            root = Path("runs") / f"{command}-{stamp}"
+            n = 1
+            while root.exists():
+                n += 1
+                root = Path("runs") / f"{command}-{stamp}-{n}"
         try:
             root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

@@ -6,6 +6,9 @@ the umarm host -- that one runs against ``umarm bench`` in hil_tests/. Lock-step
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import can
 import numpy as np
 import pytest
@@ -15,8 +18,9 @@ from bench.scenario import parse_scenario
 from dbc.names import NodeState
 from dbc.protocol import load_protocol
 from host.model import load_arm
+from host.pose_source import PoseSource
 from plant.mocap_emulation import MocapConfig
-from plant.mocap_udp import MocapReader, MocapSender
+from plant.mocap_udp import MocapSender
 from plant.node_coupling import CyclicTargets
 
 
@@ -25,8 +29,18 @@ def arm_model():
     return load_arm("baseline")
 
 
+@contextlib.contextmanager
+def _pose() -> Iterator[PoseSource]:
+    """The host's pose source on a free loopback port."""
+    source = PoseSource("udp://127.0.0.1:0")
+    try:
+        yield source
+    finally:
+        source.close()
+
+
 def _drive(runner: BenchRunner, host_bus: can.BusABC, seconds: float, p0: np.ndarray,
-           reader: MocapReader | None = None) -> list[tuple[float, object]]:
+           reader: PoseSource | None = None) -> list[tuple[float, object]]:
     proto = load_protocol()
     host = CyclicTargets(proto)
     host.set_pressures(p0)
@@ -50,7 +64,7 @@ def test_bench_on_a_virtual_bus_regulates_and_reports(arm_model) -> None:
     _, p0 = arm_model.default_state()
     with can.Bus(interface="virtual", channel="bench-runner-1") as bench_bus, \
             can.Bus(interface="virtual", channel="bench-runner-1") as host_bus, \
-            MocapReader(port=0) as reader, MocapSender(port=reader.port) as sender:
+            _pose() as reader, MocapSender(port=reader.port) as sender:
         arm = EmulatedArm(arm_model, mocap=MocapConfig(dropout_prob=0.0))
         runner = BenchRunner(arm, bench_bus, sender)
         got = _drive(runner, host_bus, 1.2, p0, reader)
@@ -62,7 +76,7 @@ def test_bench_on_a_virtual_bus_regulates_and_reports(arm_model) -> None:
         assert 0.40 < report["wire"]["load"] < 0.52
         assert report["wire"]["latency"]["NODE_STATUS_24"]["max_ms"] < 6.67
         assert report["bus"]["frames_to_bus"] == report["frames"]["to_host"]
-        assert reader.stats.received > 120 and reader.stats.missing == 0
+        assert reader.datagrams > 120 and reader.missing == 0 and reader.stale_datagrams == 0
         assert max(report["max_chamber_kpa"]) < 1.2 * p0.max() * 1e-3
 
 
@@ -73,14 +87,14 @@ def test_scenario_faults_reach_the_host_side(arm_model) -> None:
         {"type": "mocap_dropout", "start_s": 0.6, "duration_s": 0.2}]}, "<test>")
     with can.Bus(interface="virtual", channel="bench-runner-2") as bench_bus, \
             can.Bus(interface="virtual", channel="bench-runner-2") as host_bus, \
-            MocapReader(port=0) as reader, MocapSender(port=reader.port) as sender:
+            _pose() as reader, MocapSender(port=reader.port) as sender:
         arm = EmulatedArm(arm_model, sc, mocap=MocapConfig(dropout_prob=0.0))
         runner = BenchRunner(arm, bench_bus, sender)
         got = _drive(runner, host_bus, 1.0, p0, reader)
     t5 = np.array([t for t, f in got if f.name == "NODE_STATUS_05"])
     assert not np.any((t5 > 0.605) & (t5 < 0.8))
     assert np.any(t5 > 0.81)
-    assert reader.stats.missing == pytest.approx(24, abs=1)  # 0.2 s of 120 Hz samples
+    assert reader.missing == pytest.approx(24, abs=1)  # 0.2 s of 120 Hz samples
     counts = runner.report()["faults"]["counts"]
     assert counts["faults[0] frame_loss"]["lost NODE_STATUS_05"] == 30  # 0.2 s at 150 Hz
 

@@ -2,6 +2,7 @@
 
 import contextlib
 import struct
+import time
 
 import numpy as np
 import pytest
@@ -10,8 +11,9 @@ from hypothesis import strategies as st
 
 from host.errors import UmarmError
 from host.pose_format import HEADER_SIZE, MAGIC, MocapFormatError, MocapFrame, datagram_size, decode, encode
+from host.pose_source import PoseSource
 from plant.mocap_emulation import MocapConfig, MocapEmulator
-from plant.mocap_udp import MocapReader, MocapSender
+from plant.mocap_udp import MocapSender
 
 
 def _frame(seq: int = 7) -> MocapFrame:
@@ -93,26 +95,35 @@ def test_bad_config_names_the_field() -> None:
         MocapConfig(dropout_prob=1.5)
 
 
-def test_udp_loopback_reader_counts_gaps_and_stale_frames() -> None:
-    with MocapReader(port=0) as reader, MocapSender(port=reader.port) as sender:
-        for seq in (0, 1, 4, 3, 5):  # 2 lost, 3 arrives late
-            sender.send(_frame(seq))
-        got = []
-        while (f := reader.wait(1.0)) is not None:
-            got.append(f.sequence)
-            if f.sequence == 5:
-                break
-        assert got == [0, 1, 4, 5]
-        assert reader.stats.received == 4 and reader.stats.stale == 1 and reader.stats.missing == 2
-        sender.send(_frame(6))
-        sender.send(_frame(7))
-        assert reader.wait(1.0).sequence == 6
-        assert reader.latest.sequence == 6
-        import time
-        deadline = time.monotonic() + 1.0
-        while (reader.latest.sequence != 7) and time.monotonic() < deadline:
-            reader.poll()
-        assert reader.latest.sequence == 7
+def _poll_until(source: PoseSource, seq: int, timeout_s: float = 1.0) -> None:
+    """Poll until sample ``seq`` is the newest (loopback delivery is fast but not synchronous)."""
+    deadline = time.monotonic() + timeout_s
+    while source.sequence != seq and time.monotonic() < deadline:
+        source.poll()
+        time.sleep(0.001)
+
+
+def test_udp_loopback_to_the_host_pose_source_counts_gaps_and_stale_frames() -> None:
+    source = PoseSource("udp://127.0.0.1:0")
+    try:
+        with MocapSender(port=source.port) as sender:
+            for seq in (0, 1, 4):  # 2 and 3 lost on the way ...
+                sender.send(_frame(seq))
+            _poll_until(source, 4)
+            sender.send(_frame(3))  # ... then 3 arrives late
+            sender.send(_frame(5))
+            _poll_until(source, 5)
+            assert source.datagrams == 5 and source.stale_datagrams == 1 and source.missing == 2
+            sent = _frame(5)
+            np.testing.assert_array_equal(source.q, sent.q)
+            np.testing.assert_array_equal(source.frame.link_poses, sent.link_poses)
+            assert source.frame.timestamp_us == sent.timestamp_us == source.timestamp_us
+            sender.send(_frame(6))
+            sender.send(_frame(7))
+            _poll_until(source, 7)
+            assert source.sequence == 7 and source.missing == 2 and source.bad_datagrams == 0
+    finally:
+        source.close()
 
 
 def test_sender_refuses_non_loopback_addresses() -> None:

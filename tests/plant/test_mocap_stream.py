@@ -1,12 +1,15 @@
-"""The plant publishing mocap datagrams on loopback and the host-side reader receiving them."""
+"""The plant publishing mocap datagrams on loopback and the host's PoseSource receiving them."""
+
+import time
 
 import numpy as np
 
 from host.model import ArmModel
+from host.pose_source import PoseSource
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig
 from plant.mocap_stream import MocapStream
-from plant.mocap_udp import MocapReader, MocapSender
+from plant.mocap_udp import MocapSender
 
 
 def test_plant_state_arrives_over_udp_with_the_configured_rate_and_latency(arm: ArmModel) -> None:
@@ -15,19 +18,26 @@ def test_plant_state_arrives_over_udp_with_the_configured_rate_and_latency(arm: 
     cfg = MocapConfig(rate_hz=100.0, latency_s=0.01, latency_jitter_s=0.0, noise_q_rad=0.0, noise_pos_m=0.0,
                       noise_rot_rad=0.0, dropout_prob=0.0)
     truth = {}
-    with MocapReader(port=0) as reader, MocapSender(port=reader.port) as sender:
-        stream = MocapStream(plant, sender, cfg)
-        for _ in range(250):  # 0.5 s
-            plant.step()
-            truth[round(plant.time * 1e6)] = (plant.q, plant.tip_position(), plant.link_poses())
-            stream.after_step()
-        frames = []
-        while (f := reader.wait(0.5)) is not None:
-            frames.append(f)
-            if len(frames) == sender.sent:
-                break
-    assert 48 <= len(frames) <= 50  # 100 Hz over 0.5 s, minus the last 10 ms still in flight
-    assert reader.stats.missing == 0 and reader.stats.malformed == 0
+    source = PoseSource("udp://127.0.0.1:0")
+    frames = []
+    try:
+        with MocapSender(port=source.port) as sender:
+            stream = MocapStream(plant, sender, cfg)
+            for _ in range(250):  # 0.5 s
+                plant.step()
+                truth[round(plant.time * 1e6)] = (plant.q, plant.tip_position(), plant.link_poses())
+                stream.after_step()
+                if source.poll():  # loopback: a datagram sent is queued at once
+                    frames.append(source.frame)
+            deadline = time.monotonic() + 0.5
+            while source.datagrams < sender.sent and time.monotonic() < deadline:
+                if source.poll():
+                    frames.append(source.frame)
+    finally:
+        source.close()
+    assert 48 <= source.datagrams <= 50  # 100 Hz over 0.5 s, minus the last 10 ms still in flight
+    assert source.missing == 0 and source.bad_datagrams == 0 and source.stale_datagrams == 0
+    assert len(frames) >= 45  # nearly every sample seen on its own; the last one always
     for f in frames:
         q, tip, links = truth[f.timestamp_us]
         np.testing.assert_array_equal(f.q, q)

@@ -1,0 +1,261 @@
+"""The whole system in one process: the real host program against the emulated arm on a ``virtual`` bus.
+
+``run_system`` is what ``umarm demo`` (and other whole-system commands) call. It wires, and adds nothing
+to, the two programs that already exist:
+
+* the host: ``host.app.HostApp`` -- the object ``umarm host`` runs -- with its own bus handle opened by
+  ``host.can_io.open_bus`` and its ``PoseSource`` on a loopback UDP port. The host does not know the bench
+  is there (CONVENTIONS.md, "Parts never do"): it gets no callback into the bench, only ``on_cycle``
+  for the progress report;
+* the bench: ``bench.runner.BenchRunner`` around an ``EmulatedArm`` (MuJoCo plant, 24 node firmwares,
+  wire timing model, scenario faults, mocap emulation) with ONE bus handle and the ``MocapSender`` to the
+  host's pose port, paced to the wall clock.
+
+Threads, not one asyncio loop (docs/bench.md, "Whole system in one process"): the host keeps its
+absolute-deadline scheduler and blocking loop unchanged (an event loop would mean a second, async
+copy of ``HostApp``), and both sides spend most of their time sleeping; MuJoCo and numpy hand the GIL
+back during their kernels. The host runs in the calling thread (signal handlers need the main thread),
+the bench in a daemon thread that starts its clock only when the host's first frame arrives, so the
+host's start-up (model set-up, imports) does not eat into the bench's real-time budget.
+
+Run folder (``host.logging.run_folder.RunFolder``): the host's files (``can_trace.asc``, ``state.csv``,
+``run.rrd``, ``events.log``, ``summary.json``) plus ``bench_report.json``; ``summary.json`` gains a
+``system`` section (achieved loop rate, measured bus load, bench pacing).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import math
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bench.runner import BenchRunner, EmulatedArm
+from bench.scenario import Scenario, load_scenario
+from dbc.protocol import load_protocol
+from host.app import HostApp
+from host.can_io import open_bus
+from host.config import HostConfig
+from host.errors import UmarmError
+from host.logging.run_folder import RunFolder
+from host.model.arm import ArmModel, load_arm
+from host.pose_source import PoseSource
+from host.scheduler import MAX_RATE_HZ
+from host.tasks.spec import Task, load_task
+from plant.mocap_udp import MocapSender
+
+Progress = Callable[[float, float], None]  # (task seconds done, task seconds in all)
+
+_channels = itertools.count()
+WAIT_FOR_HOST_S = 60.0  # the bench waits this long for the host's first frame
+# GIL hand-over interval while both run: Python's default 5 ms is most of a 6.67 ms control cycle, so a
+# thread waiting for the GIL could miss a deadline behind one slice of the other (docs/bench.md).
+SWITCH_INTERVAL_S = 0.0005
+
+
+@dataclass
+class SystemRun:
+    """What one whole-system run produced: the host's exit code, the run folder and the figures."""
+
+    exit_code: int
+    run_dir: Path
+    summary: dict[str, Any]
+    trace: Path
+    rrd: Path | None
+    state_log: Path
+    bench_report: Path
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+class _BenchThread(threading.Thread):
+    """The bench's real-time loop, stopped by ``stop()``; any exception is kept for the caller."""
+
+    def __init__(self, runner: BenchRunner, chunk_s: float = 0.25) -> None:
+        super().__init__(name="umarm-bench", daemon=True)
+        self.runner = runner
+        self.chunk_s = chunk_s
+        self._halt = threading.Event()
+        self.error: BaseException | None = None
+        self.host_seen = False
+        self.cpu_s = 0.0  # CPU time of this thread (its share of the GIL and the cores)
+
+    def run(self) -> None:
+        t0 = time.thread_time()
+        try:
+            self.host_seen = self.runner.wait_for_host(WAIT_FOR_HOST_S, stop=self._halt.is_set)
+            if self.host_seen:
+                self.runner.run_chunks(math.inf, self.chunk_s, stop=self._halt.is_set)
+        except BaseException as exc:  # surfaced in the main thread after the host stops
+            self.error = exc
+        finally:
+            self.cpu_s = time.thread_time() - t0
+
+    def stop(self) -> None:
+        self._halt.set()
+
+
+def run_system(
+    arm: ArmModel | str | Path,
+    task: Task | str | Path,
+    out_dir: str | Path | None = None,
+    rate_hz: float = 150.0,
+    scenario: Scenario | str | Path | None = None,
+    progress: Progress | None = None,
+    host_config: HostConfig | None = None,
+    duration_s: float | None = None,
+    install_signals: bool | None = None,
+    switch_interval_s: float = SWITCH_INTERVAL_S,
+    linger_s: float = 0.0,
+) -> SystemRun:
+    """Run ``task`` with the real host against the emulated ``arm``; return when the host stops.
+
+    ``out_dir`` None makes ``runs/host-<time>``. ``duration_s`` overrides the task length (as
+    ``umarm host --duration``). ``progress(t_done, t_total)`` is called once per control cycle from the
+    host's thread: keep it cheap. ``linger_s`` keeps the bench running that long after the host
+    returned (what the nodes do on their own after a safe stop: watchdogs, venting). A bad arm, task or
+    scenario raises ``UmarmError`` before anything runs.
+    """
+    if not (0.0 < rate_hz <= MAX_RATE_HZ):
+        raise UmarmError(f"control rate {rate_hz:g} Hz: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise UmarmError(f"duration {duration_s:g} s: expected a positive number of seconds")
+    arm_model = arm if isinstance(arm, ArmModel) else load_arm(str(arm))
+    task_obj = task if isinstance(task, Task) else load_task(task)
+    sc = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
+    cfg = host_config or HostConfig()
+    proto = load_protocol()
+    folder = RunFolder.create(out_dir, command="system")
+    if install_signals is None:
+        install_signals = threading.current_thread() is threading.main_thread()
+    total = task_obj.duration_s if duration_s is None else duration_s
+
+    channel = f"umarm-system-{os.getpid()}-{next(_channels)}"
+    emulated = EmulatedArm(arm_model, sc)
+    pose = PoseSource("udp://127.0.0.1:0")
+    sender = bench_bus = host_bus = None
+    cycle_times: list[float] = []
+    try:
+        sender = MocapSender(pose.port)
+        bench_bus = open_bus(f"virtual:{channel}", proto.bitrate)
+        host_bus = open_bus(f"virtual:{channel}", proto.bitrate)
+        runner = BenchRunner(emulated, bench_bus, sender)
+
+        def on_cycle(app: HostApp) -> None:
+            cycle_times.append(time.monotonic())
+            if progress is not None:
+                progress(app.run_cycles / app.rate_hz, total)
+
+        app = HostApp(arm_model, task_obj, cfg, host_bus, proto, pose, rate_hz, folder,
+                      duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals)
+        bench = _BenchThread(runner)
+        old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(switch_interval_s)
+        bench.start()
+        host_cpu0, wall0 = time.thread_time(), time.monotonic()
+        try:
+            code = app.run()
+            host_cpu_s, wall_s = time.thread_time() - host_cpu0, time.monotonic() - wall0
+            if linger_s > 0 and bench.is_alive():
+                bench.join(timeout=linger_s)  # the bench runs on meanwhile
+        finally:  # every exit path (start-up failure, Ctrl-C) still leaves the bench's report
+            bench.stop()
+            bench.join(timeout=10.0)
+            sys.setswitchinterval(old_switch)
+            report = runner.report()
+            report["pacing"] = runner.pacing
+            report["pacing"]["thread_cpu_s"] = bench.cpu_s
+            bench_path = folder.root / "bench_report.json"
+            try:
+                bench_path.write_text(json.dumps(report, indent=2), encoding="utf-8")
+            except OSError as exc:
+                print(f"umarm system: cannot write {bench_path}: {exc}", file=sys.stderr)
+    finally:
+        for closer in (host_bus, bench_bus):
+            if closer is not None:
+                closer.shutdown()
+        if sender is not None:
+            sender.close()
+        pose.close()
+    if bench.error is not None:
+        raise UmarmError(f"bench thread failed: {type(bench.error).__name__}: {bench.error}") from bench.error
+
+    summary = json.loads(folder.summary.read_text(encoding="utf-8"))
+    summary["system"] = system_figures(cycle_times, report)
+    summary["system"]["host_thread_cpu_s"] = host_cpu_s
+    summary["system"]["host_wall_s"] = wall_s
+    folder.summary.write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    rrd = folder.recording if folder.recording.exists() else None
+    return SystemRun(code, folder.root, summary, folder.root / f"can_trace.{cfg.logging.trace_format}",
+                     rrd, folder.state_log, bench_path, metrics=summary["metrics"])
+
+
+def system_figures(cycle_times: list[float], bench_report: dict[str, Any]) -> dict[str, Any]:
+    """Achieved loop rate (from the host's cycle instants), measured bus load and bench pacing."""
+    n = len(cycle_times)
+    span = cycle_times[-1] - cycle_times[0] if n > 1 else 0.0
+    wire = bench_report["wire"]
+    return {
+        "loop_rate_hz": (n - 1) / span if span > 0 else None,
+        "control_cycles": n,
+        "bus_load": wire["load"],
+        "bus_stuffing": wire["stuffing"],
+        "bench_pacing": bench_report.get("pacing", {}),
+        "bench_sim_time_s": bench_report["sim_time_s"],
+    }
+
+
+def figure8_task(cycles: float | None = None, period_s: float | None = None,
+                 source: str | Path = "figure8") -> Task:
+    """The shipped figure-8 task with its loop count and period overridden (None keeps the file's).
+
+    The compliance profile keeps switching every half-loop: ``switch_every_s`` follows the period.
+    Validation (speed limit, positive numbers) is the task parser's, so a bad override fails the same
+    way a bad file does, naming the field.
+    """
+    from host.fields import read_toml
+    from host.tasks.spec import parse_task, resolve_task_path
+
+    path = resolve_task_path(str(source))
+    table = read_toml(path, "task")
+    traj = table.setdefault("trajectory", {})
+    if cycles is not None:
+        traj["cycles"] = cycles
+    if period_s is not None:
+        traj["period_s"] = period_s
+        comp = table.get("compliance")
+        if isinstance(comp, dict) and "switch_every_s" in comp:
+            comp["switch_every_s"] = period_s / 2.0
+    overridden = [f"{k}={v:g}" for k, v in (("cycles", cycles), ("period_s", period_s)) if v is not None]
+    label = f"{path} ({', '.join(overridden)})" if overridden else str(path)
+    return parse_task(table, label)
+
+
+@contextlib.contextmanager
+def raised_priority(nice: int = -10) -> Iterator[int | None]:
+    """Run the block at nice value ``nice`` (as docs/deploy.md's service runs the host), then restore.
+
+    Yields the nice value in force, or None where the OS does not permit raising it (an unprivileged
+    user: the run goes on unchanged). Why: in one process the host's deadlines and the bench's real
+    time both depend on getting a core at once when they wake; other work on a 2-core machine
+    otherwise delays them by tens of ms.
+    """
+    old = os.getpriority(os.PRIO_PROCESS, 0)
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+        now: int | None = os.getpriority(os.PRIO_PROCESS, 0)
+    except OSError:
+        now = None
+    try:
+        yield now
+    finally:
+        if now is not None:
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, 0, old)

@@ -1,0 +1,108 @@
+"""``umarm demo`` end to end, shortened: the real host against the emulated arm in one process.
+
+One run (module fixture, about 8 s of real time: 5 s settle + lead-in of the shipped task, then a quarter
+loop) is shared by the checks: the run folder's files, the trace readable by python-can and decodable
+with the DBC, the --json keys and values. The run may end in a safe stop (exit 3) when the shared
+machine stalls the bench for longer than the demo's supervision tolerance; the files must exist on that
+exit path too, and the summary must say why.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from pathlib import Path
+
+import can
+import pytest
+
+from dbc.protocol import load_protocol
+from tools.cli import main
+from tools.cmd_demo import DEMO_KEYS
+
+PROTO = load_protocol()
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, dict, Path]:
+    out = tmp_path_factory.mktemp("demo") / "run"
+    capture = tmp_path_factory.mktemp("stdout") / "stdout.json"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["demo", "--cycles", "0.25", "--period", "4", "--out", str(out), "--json"])
+    capture.write_text(buf.getvalue())
+    return code, json.loads(buf.getvalue()), out
+
+
+def test_json_has_exactly_the_documented_keys_with_sane_values(demo) -> None:
+    code, js, out = demo
+    summary = json.loads((out / "summary.json").read_text())
+    assert code in (0, 3), summary["stop_cause"]
+    if code == 3:
+        assert summary["stop_cause"] and summary["estop_reason"]
+    else:
+        assert "finished" in summary["stop_cause"]
+    assert tuple(js) == DEMO_KEYS
+    assert Path(js["run_dir"]) == out
+    assert Path(js["trace"]).is_file() and Path(js["rrd"]).is_file()
+    assert 0.0 < js["position_rmse_mm"] < 200.0
+    assert 0.0 <= js["compliance_error"] < 10.0
+    assert 10.0 < js["energy_J_mean"] < 2000.0
+    # the scheduler cannot run faster than its grid; it ran at all
+    assert 0.0 < js["loop_rate_hz"] <= 150.0 * 1.02
+    assert isinstance(js["deadline_misses"], int) and js["deadline_misses"] >= 0
+    # measured on the modelled wire: SYNC + 5 targets + 24 status per cycle is 46 % at full rate
+    assert 0.05 < js["bus_load"] < 0.55
+    assert summary["demo"]["position_rmse_mm"] == js["position_rmse_mm"]
+    assert summary["metrics"]["control_cycles"] > 100
+
+
+def test_run_folder_holds_trace_recording_plots_and_reports(demo) -> None:
+    _code, _js, out = demo
+    for name in ("can_trace.asc", "run.rrd", "state.csv", "events.log", "summary.json", "bench_report.json",
+                 "tip_path.png", "compliance_error.png", "energy.png", "pressures.png"):
+        p = out / name
+        assert p.is_file() and p.stat().st_size > 0, name
+    for png in out.glob("*.png"):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_trace_is_readable_by_python_can_and_decodes_with_the_dbc(demo) -> None:
+    _code, _js, out = demo
+    summary = json.loads((out / "summary.json").read_text())
+    frames = list(can.LogReader(str(out / "can_trace.asc")))
+    assert len(frames) == summary["can"]["frames_rx"] + summary["can"]["frames_tx"]
+    names = set()
+    for m in frames:
+        msg = PROTO.db.get_message_by_frame_id(m.arbitration_id)
+        msg.decode(m.data)
+        names.add(msg.name)
+    assert {"HOST_SYNC", "HOST_TARGETS_1", "HOST_TARGETS_5", "HOST_NMT", "NODE_STATUS_01",
+            "NODE_STATUS_24", "NODE_HEARTBEAT_12"} <= names
+    # the bench measured the same bus the trace shows: every host frame reached the wire model
+    bench = json.loads((out / "bench_report.json").read_text())
+    assert bench["frames"]["from_host"] == summary["can"]["frames_tx"]
+
+
+def test_bad_arguments_are_one_line_errors_with_exit_2(capsys: pytest.CaptureFixture[str],
+                                                       tmp_path: Path) -> None:
+    for argv, what in ((["--cycles", "-1"], "--cycles"), (["--period", "nan"], "--period"),
+                       (["--arm", str(tmp_path / "nope.toml")], "nope.toml")):
+        assert main(["demo", *argv, "--out", str(tmp_path / "r")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0] and "Traceback" not in err[0], err
+
+
+def test_period_override_keeps_the_switch_every_half_loop() -> None:
+    from bench.system import figure8_task
+
+    task = figure8_task(cycles=2, period_s=8.0)
+    assert task.trajectory.period_s == 8.0 and task.trajectory.cycles == 2
+    assert math.isclose(task.duration_s, 2.0 + 3.0 + 16.0)
+    times = task.compliance.times_s
+    assert len(times) >= 4 and math.isclose(times[1], 5.0 + 4.0)  # the first switch ends the first half-loop
+    assert all(math.isclose(b - a, 4.0) for a, b in itertools.pairwise(times[1:]))

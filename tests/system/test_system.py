@@ -1,0 +1,68 @@
+"""``bench.system.run_system``: the unchanged host against the bench in one process, on its fault paths.
+
+A bench-side fault (node 7 drops out) must be found by the host's own supervision and end in its safe
+stop; a task the arm cannot reach must fail at start-up with the host's summary and the bench's report
+both written. The supervision tolerance is the demo's (15 cycles) so a thread stalled on a shared
+machine is not mistaken for the fault under test.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from bench.scenario import parse_scenario
+from bench.system import run_system
+from host.config import HostConfig
+from host.errors import ConfigError, UmarmError
+from host.tasks import parse_task
+from tools.cmd_demo import DEMO_LOST_AFTER_CYCLES
+
+BASE = HostConfig()
+CFG = replace(BASE, supervision=replace(BASE.supervision, lost_after_cycles=DEMO_LOST_AFTER_CYCLES))
+HOLD = parse_task({"trajectory": {"kind": "hold", "duration_s": 3.0}}, "hold.toml")
+
+
+def test_a_node_dropping_out_on_the_bench_ends_in_the_hosts_safe_stop(tmp_path: Path) -> None:
+    sc = parse_scenario({"scenario": {"name": "node 7 drops out"},
+                         "faults": [{"type": "node_dropout", "start_s": 1.0, "nodes": [7]}]}, "<test>")
+    run = run_system("baseline", HOLD, tmp_path / "run", scenario=sc, host_config=CFG, linger_s=0.7)
+    s = run.summary
+    assert run.exit_code == 3, s["stop_cause"]
+    assert "VALVE_07" in s["stop_cause"] and s["estop_reason"] == "COMM_LOSS"
+    # about 1 s of control at 150 Hz before the fault (bench time starts at the host's first frame,
+    # start-up takes part of it), never the whole 3 s task
+    assert 50 < s["metrics"]["control_cycles"] < 300
+    bench = json.loads(run.bench_report.read_text())
+    assert bench["scenario"] == "node 7 drops out"
+    assert {"t_s": pytest.approx(1.0), "fault": "faults[0] node_dropout", "event": "start"} in \
+        bench["faults"]["events"]
+    assert bench["frames"]["discarded_silent_nodes"]  # node 7's frames after 1.0 s, counted
+    assert bench["node_states"]["07"] == "SAFE"  # by its own watchdog: it never heard the ENTER_SAFE
+    assert s["system"]["bus_load"] == bench["wire"]["load"]
+
+
+def test_startup_failure_still_writes_the_summary_and_the_bench_report(tmp_path: Path) -> None:
+    far = parse_task({"trajectory": {"kind": "hold", "duration_s": 2.0, "offset_m": [0.5, 0.0, 0.0]}},
+                     "far.toml")
+    out = tmp_path / "run"
+    with pytest.raises(ConfigError, match=r"far\.toml"):
+        run_system("baseline", far, out, host_config=CFG)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["exit_code"] == 2 and s["metrics"]["control_cycles"] == 0
+    bench = json.loads((out / "bench_report.json").read_text())
+    assert bench["frames"]["from_host"] > 0  # the host did talk to the nodes during start-up
+    assert set(bench["node_states"].values()) == {"SAFE"}  # and safed them before reporting
+
+
+def test_bad_inputs_fail_before_anything_runs(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"nope\.toml"):
+        run_system(tmp_path / "nope.toml", HOLD, tmp_path / "a")
+    with pytest.raises(ConfigError, match=r"nope-task\.toml"):
+        run_system("baseline", tmp_path / "nope-task.toml", tmp_path / "b")
+    with pytest.raises(UmarmError, match="control rate 0 Hz"):
+        run_system("baseline", HOLD, tmp_path / "c", rate_hz=0.0)
+    assert not any((tmp_path / n).exists() for n in "abc")
