@@ -256,6 +256,8 @@ class HostApp:
                 return Stop(f"{self.flags.signal_name} received", None, EXIT_OK)
             if verdict.safe_stop:
                 return Stop(verdict.cause, verdict.reason, EXIT_SAFE_STOP)
+            if self.cfg.supervision.policy == "hold-others":
+                self._restart_returned_node()
             if self.pose is not None and self.pose.age_s() > self.cfg.pose_timeout_s:
                 return Stop(
                     f"pose stream lost: no sample for {self.pose.age_s():.3f} s "
@@ -281,6 +283,18 @@ class HostApp:
             self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
             if self.on_cycle is not None:
                 self.on_cycle(self)
+
+    def _restart_returned_node(self) -> None:
+        """hold-others: a node heard again after a loss (SAFE by its own watchdog) or a reboot
+        (PRE_OPERATIONAL) is STARTed back into the loop -- the recovery the policy allows once the fault
+        clears. One node per NMT frame, within the DBC's NMT spacing (io.nmt skips when too soon)."""
+        sup = self.sup
+        back = sup.required & ~sup.lost & (
+            (sup.state == NodeState.PRE_OPERATIONAL) | (sup.state == NodeState.SAFE)
+        )
+        for k in np.flatnonzero(back)[:1]:
+            if self.io.nmt(NmtCommand.START, int(k) + 1):
+                self.log_event(f"restart   VALVE_{k + 1:02d}: NMT START (policy hold-others)")
 
     def _log_cycle(
         self, out: StepOutput, meas: Measurement, cycle: int, compute_us: float, lateness_us: float
@@ -393,6 +407,7 @@ class HostApp:
                 "note": "compute_us = read-to-send of the cycle (CAN + pose poll, supervision, step, send)",
             },
             "metrics": self.metrics.summary(),
+            "compliance_updates": self.controller.compliance_updates if self.controller else None,
             "can": {
                 "frames_rx": self.io.frames_rx,
                 "frames_tx": self.io.frames_tx,

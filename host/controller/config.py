@@ -7,6 +7,9 @@ pressure limits are a safety setting the operator must be able to see and tighte
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
 
 from host.controller.dual_loop import DualLoopGains
 from host.controller.ic import IcConfig
@@ -14,7 +17,23 @@ from host.controller.ik import IkConfig
 from host.controller.pid import PidGains
 from host.fields import Fields
 
+if TYPE_CHECKING:
+    from host.controller.reference_model import ReferenceState
+
 PROTOCOL_MAX_KPA = 511.5  # HOST_TARGETS signal range
+
+
+class ComplianceUpdate(Protocol):
+    """Replaces the per-cycle IC step; for experiments only (the figure-8 global baseline), never in a file.
+
+    Called once per cycle with the reference state the previous cycle left, the compliance target C_x,d
+    (3, 3), its weights (6,) and the 24-pressure band the reference pressures must stay in; returns new
+    leading pressures u (12,) Pa when it has an update, None to keep the current ones. It runs inside the
+    real-time loop, so it must not block (a slow solver runs elsewhere and is polled here).
+    """
+
+    def __call__(self, ref: ReferenceState, C_d: np.ndarray, weights: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray) -> np.ndarray | None: ...
 
 
 @dataclass(frozen=True)
@@ -36,6 +55,7 @@ class ControllerConfig:
     feedforward: bool = True  # model equilibrium pressures as feedforward (the paper had none)
     posture_energy_gain: float = 1.0  # scales the joint-energy posture signal fed to the IK null space
     measured_compliance_every: int = 1  # evaluate C_x at the measured state every n cycles (logging)
+    compliance_update: ComplianceUpdate | None = None  # None: the iterative IC step (the default)
 
 
 def _pid(f: Fields, d: PidGains, unit_scale: float) -> PidGains:

@@ -100,6 +100,7 @@ class Controller:
         self.p_prev = np.zeros(24)
         self.posture_weight = np.zeros(12)
         self.cycle = 0
+        self.compliance_updates = 0  # cycles that changed the leading pressures (IC step or strategy)
         self.started = False
 
     # ---------------------------------------------------------------------------------------------
@@ -159,20 +160,28 @@ class Controller:
             self.posture_weight * cfg.posture_energy_gain,
         )
         C_d, w, profile = self.task.c_d(t)
-        ic = ic_step(
-            ref.u,
-            ref.c_vec,
-            vec(C_d),
-            w,
-            ref.J_c,
-            ref.T_pairs,
-            ref.t_offset,
-            ref.volumes,
-            self.p_lo,
-            self.p_hi,
-            cfg.ic,
-        )
-        ref = evaluate_reference(arm, ref.q + ik.dq, ref.u + ic.du, cfg.gravity)
+        if cfg.compliance_update is None:
+            ic = ic_step(
+                ref.u,
+                ref.c_vec,
+                vec(C_d),
+                w,
+                ref.J_c,
+                ref.T_pairs,
+                ref.t_offset,
+                ref.volumes,
+                self.p_lo,
+                self.p_hi,
+                cfg.ic,
+            )
+            u_next = ref.u + ic.du
+            self.compliance_updates += 1
+        else:  # an experiment's strategy (e.g. the global baseline): its latest solution, if any
+            inset = cfg.ic.margin * (self.p_hi - self.p_lo)
+            u_new = cfg.compliance_update(ref, C_d, w, self.p_lo + inset, self.p_hi - inset)
+            u_next = ref.u if u_new is None else np.asarray(u_new, float)
+            self.compliance_updates += u_new is not None
+        ref = evaluate_reference(arm, ref.q + ik.dq, u_next, cfg.gravity)
         self.ref = ref
 
         # desired joint energies and feedforward at the new reference

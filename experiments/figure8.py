@@ -1,0 +1,181 @@
+"""The paper's dynamic benchmark (Fig. 5): figure-8 cycles with compliance switching, through the full bench.
+
+Each method is one whole-system run (``bench.system.run_system``): the real host program
+(``host.app.HostApp``) drives the emulated arm (24 node firmwares, MuJoCo plant, wire model, mocap
+emulation) over CAN on a python-can virtual bus, in real time. The two methods differ only in the
+controller's compliance update:
+
+* ``iterative`` -- the default Controller: one IC step (compliance Jacobian) every control cycle;
+* ``global`` -- ``experiments.global_compliance.GlobalDeCompliance``: differential evolution in a worker
+  process, the latest solution applied when it is ready.
+
+Figures come from the host's own per-cycle log (``state.csv``: measured tip error, measured-state
+compliance error, Σ pV) over the tracking phase (from the first full-amplitude loop, when the profile
+switching starts, to the end), and the update rate from the controller's count of compliance updates.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.global_compliance import GlobalDeCompliance
+from experiments.ic_solvers import SolverConfig
+from host.config import HostConfig
+from host.errors import UmarmError
+from host.fields import read_toml
+from host.model import ArmModel
+from host.tasks.spec import Task, parse_task, resolve_task_path
+
+METHODS = ("iterative", "global")
+# The bench shares the host's process (and GIL) and, here, two cores with other work: a bench step that
+# lags 50 ms must not read as three lost status frames. The supervision itself is tested elsewhere.
+LOST_AFTER_CYCLES = 30
+
+Progress = Callable[[str, float, float], None]  # (method, task seconds done, task seconds in all)
+
+
+def figure8_task(cycles: float = 3.0, period_s: float | None = None, settle_s: float | None = None,
+                 lead_in_s: float | None = None, source: str = "figure8") -> Task:
+    """The shipped figure-8 task with its cycle count / period changed; the switching stays at every
+    half-loop from the first full loop on (``start_s`` = settle + lead-in, ``switch_every_s`` = period/2)."""
+    path = resolve_task_path(source)
+    table = copy.deepcopy(read_toml(path, "task"))
+    traj = table.setdefault("trajectory", {})
+    comp = table.setdefault("compliance", {})
+    traj["cycles"] = cycles
+    if period_s is not None:
+        traj["period_s"] = period_s
+    if settle_s is not None:
+        traj["settle_s"] = settle_s
+    if lead_in_s is not None:
+        traj["lead_in_s"] = lead_in_s
+    comp["start_s"] = float(traj.get("settle_s", 0.0)) + float(traj.get("lead_in_s", 0.0))
+    comp["switch_every_s"] = float(traj["period_s"]) / 2.0
+    return parse_task(table, str(path))
+
+
+def tracking_start_s(task: Task) -> float:
+    """When the first full-amplitude loop (and the profile switching) starts."""
+    traj = task.trajectory
+    return float(getattr(traj, "settle_s", 0.0) + getattr(traj, "lead_in_s", 0.0))
+
+
+@dataclass
+class Series:
+    """Per-cycle time series of one run, read from its state.csv."""
+
+    t: np.ndarray
+    tip_err_mm: np.ndarray
+    compliance_err: np.ndarray  # NaN where not evaluated
+    energy_j: np.ndarray
+    x: np.ndarray  # (n, 3) measured tip
+    x_d: np.ndarray  # (n, 3) target tip
+    profile: list[str]
+
+
+def read_series(state_csv: Path) -> Series:
+    try:
+        with state_csv.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise UmarmError(f"{state_csv}: cannot read the state log: {exc.strerror}") from None
+    if not rows:
+        raise UmarmError(f"{state_csv}: no control cycles logged (the run stopped during start-up?)")
+
+    def col(name: str) -> np.ndarray:
+        return np.array([float(r[name]) if r[name] != "" else np.nan for r in rows])
+
+    return Series(
+        t=col("t_s"), tip_err_mm=col("tip_err_mm"), compliance_err=col("compliance_err"),
+        energy_j=col("energy_j"), x=np.stack([col(f"x_{a}") for a in "xyz"], axis=1),
+        x_d=np.stack([col(f"x_d_{a}") for a in "xyz"], axis=1), profile=[r["profile"] for r in rows],
+    )
+
+
+def figures(s: Series, t_from: float) -> dict[str, float]:
+    """Tip RMSE (mm), mean compliance error, mean system energy (J) over t >= t_from."""
+    m = s.t >= t_from
+    if not m.any():
+        raise UmarmError(f"no control cycle after the tracking start {t_from:g} s (run too short)")
+    ce = s.compliance_err[m]
+    ce = ce[np.isfinite(ce)]
+    return {
+        "position_rmse_mm": float(np.sqrt(np.mean(s.tip_err_mm[m] ** 2))),
+        "position_error_max_mm": float(np.max(s.tip_err_mm[m])),
+        "compliance_error": float(np.mean(ce)) if ce.size else float("nan"),
+        "energy_J_mean": float(np.mean(s.energy_j[m])),
+    }
+
+
+@dataclass
+class MethodRun:
+    method: str
+    run_dir: Path
+    exit_code: int
+    series: Series
+    summary: dict[str, Any]
+    figures: dict[str, Any] = field(default_factory=dict)
+
+
+def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: Progress | None = None,
+               solver: SolverConfig | None = None, rate_hz: float = 150.0) -> MethodRun:
+    """One whole-system run of ``task`` with the given compliance update; run folder ``run_dir``."""
+    from bench.system import run_system  # MuJoCo and the bench load only when a run is made
+
+    if method not in METHODS:
+        raise UmarmError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    base = HostConfig()
+    cfg = replace(base, supervision=replace(base.supervision, lost_after_cycles=LOST_AFTER_CYCLES))
+    strategy = GlobalDeCompliance(arm, solver).start() if method == "global" else None
+    try:
+        if strategy is not None:
+            cfg = replace(cfg, controller=replace(cfg.controller, compliance_update=strategy))
+        report = None if progress is None else (lambda done, total: progress(method, done, total))
+        res = run_system(arm, task, out_dir=run_dir, rate_hz=rate_hz, progress=report, host_config=cfg)
+    finally:
+        if strategy is not None:
+            strategy.close()
+    series = read_series(res.state_log)
+    fig: dict[str, Any] = figures(series, tracking_start_s(task))
+    system = res.summary.get("system", {})
+    updates = res.summary.get("compliance_updates")
+    cycles = res.summary["metrics"]["control_cycles"]
+    loop_hz = system.get("loop_rate_hz") or rate_hz
+    fig["update_rate_hz"] = float(updates) / cycles * loop_hz if updates is not None and cycles else None
+    fig["updates_per_cycle"] = float(updates) / cycles if updates is not None and cycles else None
+    fig["loop_rate_hz"] = loop_hz
+    fig["control_cycles"] = cycles
+    timing = res.summary.get("timing", {})
+    fig["skipped_cycles"] = timing.get("skipped_cycles")  # a loaded machine skips deadlines
+    fig["deadline_misses"] = timing.get("deadline_misses")
+    fig["bus_load"] = system.get("bus_load")
+    fig["exit_code"] = res.exit_code
+    fig["run_dir"] = str(res.run_dir)
+    if strategy is not None:
+        fig.update(strategy.stats.summary())
+    fig["stop_cause"] = res.summary.get("stop_cause")
+    return MethodRun(method, res.run_dir, res.exit_code, series, res.summary, fig)
+
+
+def run_figure8(arm: ArmModel, task: Task, out_dir: Path, methods: tuple[str, ...] = METHODS,
+                progress: Progress | None = None, solver: SolverConfig | None = None) -> dict[str, MethodRun]:
+    """Both methods one after the other (never at the same time: they would share the two cores).
+    A run stopped by a signal (Ctrl-C) ends the benchmark: its figures are kept, the next is not started."""
+    runs: dict[str, MethodRun] = {}
+    for m in methods:
+        runs[m] = run_method(arm, task, m, out_dir / m, progress, solver)
+        if str(runs[m].summary.get("stop_cause") or "").endswith(" received"):
+            break
+    return runs
+
+
+def switch_times(s: Series) -> list[float]:
+    """Instants the compliance profile changes (for the plots' dashed lines)."""
+    return [float(s.t[k]) for k in range(1, len(s.profile)) if s.profile[k] != s.profile[k - 1]]
