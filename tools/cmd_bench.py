@@ -39,10 +39,10 @@ def run(args: argparse.Namespace) -> int:
     from host.can_io import open_bus
     from host.errors import UmarmError
     from host.logging.can_trace import CanTrace
+    from host.logging.run_folder import RunFolder
     from host.model import load_arm
     from host.pose_source import parse_pose_url
     from plant.mocap_udp import MocapSender
-    from tools.run_dir import make_run_dir
 
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise UmarmError(f"--seconds {args.seconds:g}: expected a positive number of seconds")
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     arm_model = load_arm(args.arm)
     pose = parse_pose_url(args.pose) if args.pose else None
     seconds = args.seconds or (scenario.duration_s if scenario else None) or math.inf
-    out = make_run_dir("bench", args.out) if args.out else None
+    out = RunFolder.create(args.out, command="bench").root if args.out else None
 
     arm = EmulatedArm(arm_model, scenario, with_mocap=pose is not None)
     bus = open_bus(args.bus, arm.bus.protocol.bitrate)

@@ -19,8 +19,8 @@ from typing import Any
 from experiments.figure8 import METHODS, MethodRun, figure8_task, run_figure8, switch_times, tracking_start_s
 from experiments.ic_solvers import SolverConfig
 from host.errors import UmarmError
+from host.logging.run_folder import RunFolder
 from host.model import load_arm
-from tools.run_dir import make_run_dir
 
 GOALS = {"iterative_position_rmse_mm_max": 35.0, "iterative_compliance_error_max": 0.064,
          "iterative_updates_per_cycle_min": 1.0, "loop_rate_hz_min": 0.95 * 150.0}
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     arm = load_arm(args.arm)
     task = figure8_task(args.cycles, args.period, args.settle, args.lead_in)
     solver = SolverConfig(de_maxiter=args.de_maxiter, de_popsize=args.de_popsize)
-    out_dir = make_run_dir("figure8", args.out)
+    out_dir = RunFolder.create(args.out, command="figure8").root
     runs = run_figure8(arm, task, out_dir, methods, _progress, solver)
     complete = tuple(runs) == methods and all(
         r.exit_code == 0 and str(r.figures.get("stop_cause") or "").startswith("task ")
