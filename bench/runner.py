@@ -37,12 +37,11 @@ from dbc.protocol import Protocol
 from host.errors import UmarmError
 from host.model import ArmModel
 from host.pose_format import MocapFrame
-from node_emulator.bank import NodeBank
 from node_emulator.config import NodeConfig
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig, MocapEmulator
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import NodeDrivenPlant
+from plant.node_coupling import NodeDrivenPlant, bank_for_arm
 from plant.pacing import PacingReport, run_lockstep, run_realtime
 
 
@@ -54,7 +53,8 @@ class EmulatedArm:
                  protocol: Protocol | None = None, bitrate: float | None = None,
                  stuffing: str | None = None, with_mocap: bool = True) -> None:
         self.plant = ArmPlant(arm)
-        self.bank = NodeBank(nodes, protocol)
+        # The nodes clamp to this arm's per-muscle limits (``nodes`` gives the rest of the firmware config).
+        self.bank = bank_for_arm(self.plant.arm, nodes, protocol)
         self.bus = BenchBus(self.bank, scenario, bitrate, stuffing)
         # The plant-node coupling (valve source, one step) is the plant's; the nodes move behind the wire.
         self.coupled = NodeDrivenPlant(self.plant, self.bank, advance=self.bus.advance)

@@ -51,6 +51,7 @@ from host.pose_source import PoseSource
 from host.scheduler import MAX_RATE_HZ
 from host.tasks.spec import Task, load_task
 from plant.mocap_udp import MocapSender
+from plant.node_coupling import node_config_for_arm
 
 Progress = Callable[[float, float], None]  # (task seconds done, task seconds in all)
 
@@ -128,6 +129,7 @@ def run_system(
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise UmarmError(f"duration {duration_s:g} s: expected a positive number of seconds")
     arm_model = arm if isinstance(arm, ArmModel) else load_arm(str(arm))
+    node_config_for_arm(arm_model)  # the arm's pressure limits must suit the node firmware: fail early
     task_obj = task if isinstance(task, Task) else load_task(task)
     sc = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
     cfg = host_config or HostConfig()

@@ -8,7 +8,9 @@ the file, the field, the value and what was expected.
 
 from __future__ import annotations
 
+import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -123,12 +125,48 @@ class NodeConfig:
     high_flow: VariantParams
     nodes: NodesParams
     source: str = field(default="<defaults>", compare=False)
+    # Per-node clamp limits (min_kpa, max_kpa) for nodes 1..24, set by ``with_limits`` from the arm the
+    # bank drives; None: every node uses the standalone firmware defaults in [limits].
+    node_limits_kpa: tuple[tuple[float, float], ...] | None = None
+    node_limits_source: str = field(default="", compare=False)
+    node_limit_fields: tuple[tuple[str, str], ...] = field(default=(), compare=False)
 
     def is_high_flow(self, nn: int) -> bool:
         return nn in self.nodes.high_flow
 
     def variant_of(self, nn: int) -> VariantParams:
         return self.high_flow if self.is_high_flow(nn) else self.standard
+
+    def limits_of(self, nn: int) -> tuple[float, float]:
+        """Node nn's target clamp (min_kpa, max_kpa): the arm's limits for its muscle, else [limits]."""
+        if self.node_limits_kpa is not None:
+            return self.node_limits_kpa[nn - 1]
+        return self.limits.min_kpa, self.limits.max_kpa
+
+    def with_limits(self, p_min_kpa: Sequence[float], p_max_kpa: Sequence[float], source: str,
+                    field_names: Sequence[tuple[str, str]] | None = None) -> NodeConfig:
+        """A copy whose node nn clamps targets to [p_min_kpa[nn-1], p_max_kpa[nn-1]] (node nn = muscle nn-1).
+
+        On the real arm the valve firmware is configured from the same arm description the host uses,
+        so a bank built for an arm takes its clamp from the arm's per-muscle limits; [limits] min_kpa /
+        max_kpa stay the firmware's standalone defaults. ``source`` names where the limits come from
+        (the morphology file) and ``field_names[i]`` the (min, max) field names of muscle i there, so a limit
+        the firmware cannot honour (e.g. at or above its own overpressure trip) raises a ConfigError
+        naming both files and both fields.
+        """
+        n = self.nodes.count
+        lo, hi = list(p_min_kpa), list(p_max_kpa)
+        if len(lo) != n or len(hi) != n:
+            raise ConfigError(f"{source}: per-muscle pressure limits: expected {n} minima and {n} maxima "
+                              f"(one per node), got {len(lo)} and {len(hi)}")
+        names = list(field_names) if field_names is not None else [
+            (f"muscle {i} p_min_kpa", f"muscle {i} p_max_kpa") for i in range(n)]
+        if len(names) != n:
+            raise ConfigError(f"{source}: {len(names)} limit field names for {n} muscles")
+        pairs = tuple((float(a), float(b)) for a, b in zip(lo, hi, strict=True))
+        _validate_node_limits(self, pairs, source, names)
+        return replace(self, node_limits_kpa=pairs, node_limits_source=source,
+                       node_limit_fields=tuple((str(a), str(b)) for a, b in names))
 
     def with_overrides(self, **sections: dict[str, Any]) -> NodeConfig:
         """A copy with some fields replaced, e.g. ``with_overrides(watchdog={"hold_after_s": 0.1})``.
@@ -141,7 +179,11 @@ class NodeConfig:
             if name not in raw:
                 raise ConfigError(f"{self.source}: unknown section [{name}] in override")
             raw[name] = {**raw[name], **values}
-        return _from_raw(raw, self.source + " (overridden)")
+        out = _from_raw(raw, self.source + " (overridden)")
+        if self.node_limits_kpa is not None:  # an arm's limits survive overrides, checked again
+            lo, hi = zip(*self.node_limits_kpa, strict=True)
+            out = out.with_limits(lo, hi, self.node_limits_source, self.node_limit_fields)
+        return out
 
 
 _SECTIONS: dict[str, type] = {
@@ -307,3 +349,27 @@ def _validate(cfg: NodeConfig) -> None:
         r(s, 0 < v.critical_ratio < 1, where, "critical_ratio", v.critical_ratio, "0 < b < 1")
         r(s, 0 <= v.integral_limit <= 1, where, "integral_limit", v.integral_limit, "0 .. 1")
         r(s, 1 <= v.max_gain_boost <= 50, where, "max_gain_boost", v.max_gain_boost, "1 .. 50")
+
+
+def _validate_node_limits(cfg: NodeConfig, pairs: tuple[tuple[float, float], ...], src: str,
+                          names: Sequence[tuple[str, str]]) -> None:
+    """Each node's clamp must be one the firmware can regulate without tripping its own fault monitors."""
+    lim, supply, safe = cfg.limits, cfg.supply.pressure_kpa, cfg.watchdog.safe_pressure_kpa
+    for i, ((lo, hi), (lo_name, hi_name)) in enumerate(zip(pairs, names, strict=True)):
+        node = f"(muscle {i}, node VALVE_{i + 1:02d})"
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+            raise ConfigError(f"{src}: {lo_name} = {lo} kPa, {hi_name} = {hi} kPa {node}: "
+                              f"expected 0 <= min < max")
+        if hi > 511.5:
+            raise ConfigError(f"{src}: {hi_name} = {hi} kPa {node}: expected <= 511.5 kPa "
+                              f"(the bus target range)")
+        if hi >= supply:
+            raise ConfigError(f"{src}: {hi_name} = {hi} kPa {node}: expected < {cfg.source}: "
+                              f"[supply] pressure_kpa = {supply} kPa")
+        if lim.overpressure_kpa <= hi:
+            raise ConfigError(f"{cfg.source}: [limits] overpressure_kpa = {lim.overpressure_kpa} kPa: "
+                              f"expected above {src}: {hi_name} = {hi} kPa {node} (the node's "
+                              f"overpressure trip must stay above the arm's maximum pressure)")
+        if not lo <= safe <= hi:
+            raise ConfigError(f"{cfg.source}: [watchdog] safe_pressure_kpa = {safe} kPa: expected within "
+                              f"{src}: {lo_name} .. {hi_name} = [{lo}, {hi}] kPa {node}")

@@ -4,7 +4,9 @@ Each ``NodeFirmware`` is one node's independent firmware: its own receiver (aliv
 rejection counters), its own senders (alive counters), its own timers measured on its own drifting
 clock. What runs at 1 kHz (sensor, regulator, valve) lives vectorised in ``NodeHardware``; this
 object only writes that node's entry of the regulator's mode and target arrays, so whatever arrives
-on the bus, the regulator only ever sees a target inside ``[limits.min_kpa, limits.max_kpa]``.
+on the bus, the regulator only ever sees a target inside the node's limits (``NodeConfig.limits_of``:
+its muscle's limits from the arm description when the bank was built for an arm, else
+``[limits.min_kpa, limits.max_kpa]``).
 
 State machine (docs/node_emulator.md has the diagram)::
 
@@ -81,7 +83,8 @@ class NodeFirmware:
         self.target_signal = TARGET_SIGNALS[slot]
         self._proto = proto
         # The config is frozen: the per-frame path reads these plain attributes, not attribute chains.
-        self._min_kpa, self._max_kpa = cfg.limits.min_kpa, cfg.limits.max_kpa
+        # This node's clamp: its muscle's limits from the arm description, else the [limits] defaults.
+        self._min_kpa, self._max_kpa = cfg.limits_of(nn)
         self._hold_after_s, self._safe_after_s = cfg.watchdog.hold_after_s, cfg.watchdog.safe_after_s
         self._accept = (ESTOP, NMT, SYNC, self.targets_message)
         self.accept_ids: frozenset[int] = frozenset(proto.message(name).frame_id for name in self._accept)
@@ -256,7 +259,6 @@ class NodeFirmware:
         self.transitions.append((local, old, new, why))
         self.state = new
         reg = self.hw.regulator
-        lim = self.cfg.limits
         if old == NodeState.SAFE:
             self.flags &= ~WATCHDOG_SAFE
         self._watchdog_hold_local = self._watchdog_safe_local = NEVER
@@ -268,7 +270,7 @@ class NodeFirmware:
                 target = self.last_target_kpa
             else:
                 measured = float(self.hw.sensor.measured_kpa[self.i])
-                target = min(max(measured, lim.min_kpa), lim.max_kpa)
+                target = min(max(measured, self._min_kpa), self._max_kpa)
             reg.target_kpa[self.i] = target
             self.flags &= ~WATCHDOG_HOLD
             self._arm_watchdog(self.last_target_local if fresh else local)

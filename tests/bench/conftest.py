@@ -16,40 +16,43 @@ class BenchHost:
     """A minimal in-process host driving a BenchBus lock-step: real DBC senders and a checking receiver.
 
     Not the umarm host (that one is tested against the bench in hil_tests/); just the cyclic traffic
-    the bench tests need: NMT START once the nodes have booted, then SYNC + 5 targets every cycle.
+    the bench tests need, from ``plant.node_coupling.CyclicTargets`` (SYNC + 5 targets per cycle,
+    encoded through the DBC) with its automatic NMT START off: the tests script the node states, so
+    NMT goes out only when they call ``nmt`` (``start`` does it once the nodes have booted).
     """
 
     def __init__(self, bench, proto: Protocol, volume_ml: float = 100.0) -> None:
         from node_emulator.chamber import FixedVolumeChamber
+        from plant.node_coupling import CyclicTargets
 
         self.bench = bench
         self.proto = proto
         cfg = bench.bank.cfg
         self.chamber = FixedVolumeChamber(volume_ml, bench.bank.n, cfg.supply.temperature_k,
                                           cfg.supply.atmosphere_kpa_abs)
-        self.nmt_tx = proto.sender("HOST_NMT")
-        self.sync_tx = proto.sender("HOST_SYNC")
-        self.targets_tx = proto.targets_sender()
+        self.cyclic = CyclicTargets(proto, auto_start=False)
         self.rx = proto.receiver()
         self.received = []  # (receive time, DecodedFrame)
-        self.cycle = 0
 
     def nmt(self, command: int, node_id: int = 0) -> None:
-        self.bench.from_host(self.nmt_tx.encode({"command": int(command), "node_id": node_id}))
+        self.bench.from_host(self.cyclic.nmt(command, self.bench.time, node_id))
 
     def run(self, seconds: float, targets_kpa: float | None = 100.0, dt: float = 1e-3,
             rate_hz: float = 150.0, send: bool = True) -> None:
-        """Run ``seconds`` of bench time in steps of dt; with ``send`` the cyclic frames go out."""
+        """Run ``seconds`` of bench time in steps of dt; with ``send`` the cyclic frames go out.
+
+        A cycle starts on a step: every round(1 / (rate_hz dt)) steps (7 ms at the defaults), so the
+        tests can predict each frame's phase exactly. Without ``send`` the cycles are skipped, not sent
+        later as a burst.
+        """
         import numpy as np
 
-        steps = round(seconds / dt)
-        every = max(1, round(1.0 / (rate_hz * dt)))
-        for _ in range(steps):
-            if self.cycle_due(every) and send:
-                self.bench.from_host(self.sync_tx.encode({"cycle": self.cycle % 65536, "host_time_us": 0}))
-                if targets_kpa is not None:
-                    for m in self.targets_tx.encode(np.full(24, targets_kpa)):
-                        self.bench.from_host(m)
+        self.cyclic.period = max(1, round(1.0 / (rate_hz * dt))) * dt
+        self.cyclic.set_pressures(None if targets_kpa is None else np.full(24, targets_kpa * 1e3))
+        for _ in range(round(seconds / dt)):
+            if send:
+                for msg in self.cyclic.due(self.bench.time, self.bench.bank.states):
+                    self.bench.from_host(msg)
             self.chamber.step(dt, self.bench.advance(dt, self.chamber.gauge_pa))
             for msg in self.bench.take_to_host():
                 frame = self.rx.receive(msg)
@@ -58,15 +61,6 @@ class BenchHost:
 
     def run_until(self, t_end: float, **kwargs) -> None:
         self.run(max(t_end - self.bench.time, 0.0), **kwargs)
-
-    _step = 0
-
-    def cycle_due(self, every: int) -> bool:
-        due = self._step % every == 0
-        self._step += 1
-        if due:
-            self.cycle += 1
-        return due
 
     def start(self) -> None:
         """Boot (0.06 s), NMT START all, settle at 100 kPa until t = 0.4 s."""

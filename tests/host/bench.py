@@ -17,9 +17,9 @@ import numpy as np
 from dbc.names import split_name
 from host.model.arm import ArmModel
 from host.pose_format import MocapFrame
-from node_emulator.bank import NodeBank
 from node_emulator.chamber import FixedVolumeChamber
 from plant.mocap_udp import MocapSender
+from plant.node_coupling import bank_for_arm
 
 
 class Bench(threading.Thread):
@@ -28,7 +28,7 @@ class Bench(threading.Thread):
     ) -> None:
         super().__init__(daemon=True)
         self.bus = can.Bus(interface="virtual", channel=channel)
-        self.bank = NodeBank()
+        self.bank = bank_for_arm(arm)  # the nodes clamp to this arm's per-muscle limits
         self.arm = arm
         q0, p0 = arm.default_state()
         volumes_ml = arm.muscle_volumes(q0) * 1e6

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from dbc.names import NodeState
+from dbc.names import NmtCommand, NodeState
 from host.model import ArmModel
 from plant.arm_plant import ArmPlant
 from plant.node_coupling import NodeDrivenPlant, RegulatedPlant
@@ -50,3 +50,26 @@ def test_plant_with_nodes_is_deterministic_in_lockstep(arm: ArmModel) -> None:
         runs.append((plant.q, plant.chamber_gauge_pa))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_cyclic_targets_options_and_no_burst_after_a_pause() -> None:
+    """auto_start off sends no NMT; pressures None sends SYNC only; missed cycles are skipped, not bursted."""
+    from dbc.names import NMT, SYNC
+    from dbc.protocol import load_protocol
+    from plant.node_coupling import CyclicTargets
+
+    proto = load_protocol()
+    ids = {name: proto.message(name).frame_id for name in (NMT, SYNC)}
+    pre_op = [NodeState.PRE_OPERATIONAL] * 24
+    auto = CyclicTargets(proto, rate_hz=100.0)
+    assert [m.arbitration_id for m in auto.due(0.0, pre_op)][:2] == [ids[NMT], ids[SYNC]]
+    quiet = CyclicTargets(proto, rate_hz=100.0, auto_start=False)
+    quiet.set_pressures(None)
+    assert [m.arbitration_id for m in quiet.due(0.0, pre_op)] == [ids[SYNC]]
+    quiet.set_pressures(np.full(24, 100e3))
+    assert len(quiet.due(0.001, pre_op)) == 0  # between cycles
+    # Nobody asked for 55 ms: one cycle at 0.055 s, then the 10 ms grid again (0.06 s), not a catch-up.
+    sent = [t for t in np.arange(0.055, 0.0805, 0.001) if quiet.due(float(t), pre_op)]
+    np.testing.assert_allclose(sent, [0.055, 0.06, 0.07, 0.08])
+    start = quiet.nmt(NmtCommand.START, 0.1)
+    assert start.arbitration_id == ids[NMT]
