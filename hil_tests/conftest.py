@@ -7,6 +7,7 @@ subprocesses started inside the namespace (``PYTHONPATH`` is set there by ``hil_
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Iterator
@@ -23,6 +24,18 @@ from hil_tests.netns import NetnsUnavailableError, PrivateNetwork, unavailable_r
 BULKY = ("*.asc", "*.rrd", "*.csv")
 
 
+def _terminate(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """SIGTERM (and SIGINT, which a shell's background job starts ignored) end the session like Ctrl-C,
+    so the fixtures' cleanup runs: host, bench and namespace holder are ended by their pids, not
+    orphaned."""
+    for s in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(s, _terminate)
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> Iterator[None]:
     """Remember each phase's outcome on the test item, so fixtures can tell a failed test at teardown."""
@@ -35,15 +48,16 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> Itera
 def hil_run_dir(request: pytest.FixtureRequest) -> Iterator[Path]:
     """A run folder under runs/hil/ (or $UMARM_HIL_RUNS) named after the test.
 
-    Kept whole when the test fails (and named in the report); after a pass the traces, recordings and
-    state logs are deleted and metrics.json, summaries and logs stay for ``umarm compare``.
+    Kept whole when the test fails or XFAILs (and named in the report); after a pass the traces,
+    recordings and state logs are deleted and metrics.json, summaries and logs stay for ``umarm compare``.
     """
     base = Path(os.environ.get("UMARM_HIL_RUNS", Path(_REPO) / "runs" / "hil"))
     run_dir = base / f"{request.node.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     yield run_dir
     rep = getattr(request.node, "rep_call", None)
-    if rep is not None and rep.failed:
+    # Kept on a failure and on an XFAIL (a reported finding names the folder in its reason).
+    if rep is not None and (rep.failed or hasattr(rep, "wasxfail")):
         print(f"\nHIL run folder kept: {run_dir}")
         request.node.user_properties.append(("hil_run_dir", str(run_dir)))
     elif not os.environ.get("UMARM_HIL_KEEP"):

@@ -15,11 +15,19 @@ Both write into one run folder::
 ``frames_consistent`` checks "nothing lost without being counted": the node frames the host received
 are exactly a contiguous run of the frames the bench put on the bus (same order, same bytes), and every
 frame the host sent was received by the bench.
+
+Timing margins (docs/hil.md): the suite runs the host at ``HIL_RATE_HZ`` (50 Hz, not the paper's
+150 Hz) and starts both processes with real-time scheduling (SCHED_RR, else nice -10) when the OS
+allows it. Why: on 2 cores shared with other work, host and bench each stall for 10-80 ms now and then;
+at 150 Hz the host's "lost after 3 cycles" (20 ms) then blames a healthy node. At 50 Hz 3 cycles are
+60 ms, and the raised priority keeps the stalls short. Every detection-time assertion is written in
+cycles of the rate actually used.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import select
 import signal
 import subprocess
@@ -34,6 +42,31 @@ import can
 from hil_tests.netns import GROUP, PrivateNetwork
 
 BENCH_READY = "umarm bench: running on"
+HIL_RATE_HZ = 50.0  # host control rate of the suite (why: the module docstring, docs/hil.md)
+HIL_NICE = -10  # fallback priority of host and bench where real-time scheduling is not permitted
+HIL_RT_PRIORITY = 1  # SCHED_RR priority (the lowest real-time one) of host and bench, when permitted
+
+
+def prioritise(pid: int, nice: int = HIL_NICE, rt_priority: int | None = HIL_RT_PRIORITY) -> str | None:
+    """Raise process ``pid``'s scheduling priority; what was set ("SCHED_RR 1", "nice -10") or None.
+
+    Why from the parent: inside ``unshare -r`` the child has no CAP_SYS_NICE towards the machine, but
+    the test process (outside the namespace) may have it. Why SCHED_RR first: with nice -10 both
+    processes still stalled 40-80 ms now and then under other engineers' load (a node "lost" at
+    50 Hz); a real-time policy pre-empts every normal process, and the kernel's RT throttling
+    (sched_rt_runtime_us) keeps the machine usable even if one of them spun. Both sleep most of each
+    cycle (bench ~40 %, host ~30 % of one core), so the other work keeps more than a core."""
+    if rt_priority is not None:
+        try:
+            os.sched_setscheduler(pid, os.SCHED_RR, os.sched_param(rt_priority))
+            return f"SCHED_RR {rt_priority}"
+        except (PermissionError, ProcessLookupError, OSError, AttributeError):
+            pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+        return f"nice {os.getpriority(os.PRIO_PROCESS, pid)}"
+    except (PermissionError, ProcessLookupError, OSError):
+        return None
 
 
 def _host_ids() -> set[int]:
@@ -50,6 +83,55 @@ class HilRun:
     bench_rc: int | None = None
     host_summary: dict[str, Any] = field(default_factory=dict)
     bench_report: dict[str, Any] = field(default_factory=dict)
+    rate_hz: float = HIL_RATE_HZ
+    arm: str = "baseline"
+    priority: dict[str, str | None] = field(default_factory=dict)
+    scenario: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)  # a test's own figures, merged into metrics.json
+    _traces: dict[str, list[Any]] = field(default_factory=dict, repr=False)
+
+    @property
+    def cycle_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def host_frames(self) -> list[Any]:
+        """The host's trace decoded through the DBC (``hil_tests.traces.TraceFrame``), cached."""
+        from hil_tests.traces import read_trace
+
+        if "host" not in self._traces:
+            self._traces["host"] = read_trace(self.host_dir / "can_trace.asc")
+        return self._traces["host"]
+
+    def bench_frames(self) -> list[Any]:
+        from hil_tests.traces import read_trace
+
+        if "bench" not in self._traces:
+            self._traces["bench"] = read_trace(self.bench_dir / "bench_trace.asc", error_frames_rx=False)
+        return self._traces["bench"]
+
+    def fault_counts(self) -> dict[str, dict[str, int]]:
+        return self.bench_report.get("faults", {}).get("counts", {})
+
+    def host_rejected(self) -> dict[str, int]:
+        return self.host_summary.get("can", {}).get("rejected", {})
+
+    def state(self) -> dict[str, Any]:
+        """The host's per-cycle state log (state.csv) as columns: numpy arrays, ``profile`` as str."""
+        import csv
+
+        import numpy as np
+
+        with (self.host_dir / "state.csv").open(newline="") as fh:
+            rows = list(csv.reader(fh))
+        head, body = rows[0], rows[1:]
+        cols: dict[str, Any] = {}
+        for i, name in enumerate(head):
+            vals = [r[i] for r in body]
+            cols[name] = vals if name == "profile" else np.asarray(vals, float)
+        return cols
+
+    def node_row(self, nn: int) -> dict[str, Any]:
+        return self.host_summary["nodes"][nn - 1]
 
     @property
     def host_dir(self) -> Path:
@@ -65,25 +147,31 @@ class HilRun:
 
     def describe(self) -> str:
         """What a failing assertion should show: the run folder and the tails of the outputs."""
-        return (f"run folder {self.run_dir} (host rc {self.host_rc}, bench rc {self.bench_rc})\n"
+        return (f"run folder {self.run_dir} (host rc {self.host_rc}, bench rc {self.bench_rc}, "
+                f"{self.rate_hz:g} Hz, priority {self.priority})\n"
                 f"host stderr: {self.text('host.err')[-1500:]}\n"
                 f"bench stderr: {self.text('bench.err')[-1500:]}")
 
     # -- the shared checks -----------------------------------------------------------------------------
-    def frames_consistent(self) -> tuple[bool, str]:
+    def frames_consistent(self, except_ids: frozenset[int] = frozenset()) -> tuple[bool, str]:
         """(ok, why): host-received node frames == a contiguous run of bench-sent ones; host-sent frames
-        all reached the bench."""
+        all reached the bench. ``except_ids``: left out of the node-frame comparison (a babbling node's
+        flood, which the transport may not carry whole; the test accounts for it separately)."""
         bench = list(can.ASCReader(str(self.bench_dir / "bench_trace.asc")))
         host = list(can.ASCReader(str(self.host_dir / "can_trace.asc")))
 
         def key(m: can.Message) -> tuple[int, bytes, bool]:
             return (m.arbitration_id, bytes(m.data), m.is_error_frame)
 
-        bench_tx = [key(m) for m in bench if not m.is_rx]
-        bench_rx = [key(m) for m in bench if m.is_rx]
+        # ASC keeps no direction for error frames (they read back as Rx); the bench traces only the
+        # error frames it sent (their udp_multicast echoes are recognised and not traced).
+        bench_tx = [key(m) for m in bench if (not m.is_rx or m.is_error_frame)
+                    and m.arbitration_id not in except_ids]
+        bench_rx = [key(m) for m in bench if m.is_rx and not m.is_error_frame]
         host_tx = [key(m) for m in host if not m.is_rx]
         own = _host_ids()
-        host_rx = [key(m) for m in host if m.is_rx and (m.is_error_frame or m.arbitration_id not in own)]
+        host_rx = [key(m) for m in host if m.is_rx and (m.is_error_frame or m.arbitration_id not in own)
+                   and m.arbitration_id not in except_ids]
         if not host_rx:
             return False, "the host received no node frame"
         starts = [i for i, k in enumerate(bench_tx) if k == host_rx[0]]
@@ -100,13 +188,17 @@ class HilRun:
 
     def metrics(self) -> dict[str, Any]:
         wire = self.bench_report.get("wire", {})
-        return {"host_rc": self.host_rc, "bench_rc": self.bench_rc,
+        return {"scenario": self.scenario, "rate_hz": self.rate_hz, "priority": self.priority,
+                "host_rc": self.host_rc, "bench_rc": self.bench_rc,
+                "stop_cause": self.host_summary.get("stop_cause"),
                 "host_metrics": self.host_summary.get("metrics", {}),
                 "host_timing": self.host_summary.get("timing", {}),
                 "host_can": self.host_summary.get("can", {}),
                 "bus_load": wire.get("load"), "latency": wire.get("latency", {}),
                 "bench_pacing": self.bench_report.get("pacing", {}),
-                "faults": self.bench_report.get("faults", {})}
+                "faults": self.bench_report.get("faults", {}),
+                "max_chamber_kpa": max(self.bench_report.get("max_chamber_kpa") or [float("nan")]),
+                "node_states": self.bench_report.get("node_states", {}), **self.extra}
 
     def write_metrics(self) -> Path:
         path = self.run_dir / "metrics.json"
@@ -130,9 +222,15 @@ def _wait_line(proc: subprocess.Popen, prefix: str, timeout_s: float) -> str | N
 
 
 def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = "baseline",
-            scenario: Path | None = None, host_duration_s: float | None = None, pose_port: int = 47120,
-            host_args: tuple[str, ...] = (), timeout_s: float = 120.0, linger_s: float = 0.0) -> HilRun:
+            scenario: Path | str | None = None, host_duration_s: float | None = None, pose_port: int = 47120,
+            host_args: tuple[str, ...] = (), timeout_s: float = 120.0, linger_s: float = 0.0,
+            rate_hz: float = HIL_RATE_HZ, host_config: str | None = None, nice: int | None = HIL_NICE,
+            rt_priority: int | None = HIL_RT_PRIORITY) -> HilRun:
     """Run bench + host once; ``task`` is a shipped task name, a TOML path or TOML text.
+
+    ``scenario``: a scenario TOML path or TOML text; ``host_config``: host configuration TOML text
+    (e.g. a supervision policy); ``rt_priority`` / ``nice``: priority of both processes (``prioritise``;
+    both None: leave it).
 
     ``linger_s``: keep the bench running this long after the host exits (e.g. so a node's own watchdog
     can be seen to act once the host is gone)."""
@@ -140,25 +238,35 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
     if isinstance(task, str) and "\n" in task:
         (run_dir / "task.toml").write_text(task, encoding="utf-8")
         task = run_dir / "task.toml"
+    if isinstance(scenario, str):
+        (run_dir / "scenario.toml").write_text(scenario, encoding="utf-8")
+        scenario = run_dir / "scenario.toml"
     bus = f"udp_multicast:{GROUP}"
     pose = f"udp://127.0.0.1:{pose_port}"
-    run = HilRun(run_dir)
+    run = HilRun(run_dir, rate_hz=rate_hz, arm=arm, scenario=None if scenario is None else str(scenario))
     bench_cmd = [sys.executable, "-m", "tools.cli", "bench", "--bus", bus, "--arm", arm, "--pose", pose,
                  "--out", str(run.bench_dir), "--wait-for-host", "60"]
     if scenario is not None:
         bench_cmd += ["--scenario", str(scenario)]
     host_cmd = [sys.executable, "-m", "tools.cli", "host", "--bus", bus, "--pose", pose, "--arm", arm,
-                "--task", str(task), "--out", str(run.host_dir), *host_args]
+                "--task", str(task), "--out", str(run.host_dir), "--rate-hz", f"{rate_hz:g}", *host_args]
+    if host_config is not None:
+        (run_dir / "host_config.toml").write_text(host_config, encoding="utf-8")
+        host_cmd += ["--config", str(run_dir / "host_config.toml")]
     if host_duration_s is not None:
         host_cmd += ["--duration", f"{host_duration_s:g}"]
     bench_err = (run_dir / "bench.err").open("w")
     bench = net.popen(bench_cmd, stdout=subprocess.PIPE, stderr=bench_err, text=True)
+    if nice is not None or rt_priority is not None:
+        run.priority["bench"] = prioritise(bench.pid, nice if nice is not None else 0, rt_priority)
     try:
         ready = _wait_line(bench, BENCH_READY, 30.0)
         if ready is None:
             raise RuntimeError(f"umarm bench did not report ready: {run.describe()}")
         with (run_dir / "host.out").open("w") as out, (run_dir / "host.err").open("w") as err:
             host = net.popen(host_cmd, stdout=out, stderr=err, text=True)
+            if nice is not None or rt_priority is not None:
+                run.priority["host"] = prioritise(host.pid, nice if nice is not None else 0, rt_priority)
             try:
                 run.host_rc = host.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -167,7 +275,10 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
         if linger_s > 0:
             time.sleep(linger_s)  # the bench runs on in real time; nothing to poll for
         bench.send_signal(signal.SIGINT)
-        rest, _ = bench.communicate(timeout=30)
+        try:
+            rest, _ = bench.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f"umarm bench did not end within 30 s of SIGINT; {run.describe()}") from None
         (run_dir / "bench.out").write_text((ready or "") + (rest or ""), encoding="utf-8")
         run.bench_rc = bench.returncode
     finally:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -71,6 +72,15 @@ def run_in_netns(argv: Sequence[str], timeout: float = 60.0, **kwargs: Any) -> s
     return subprocess.run(cmd, timeout=timeout, check=False, **kwargs)
 
 
+def _default_sigint() -> None:
+    """Runs in the child before exec: SIGINT back to its default action.
+
+    Why: a non-interactive shell starts background jobs (``pytest ... &``, nohup) with SIGINT ignored,
+    and an ignored signal stays ignored across exec -- Python then installs no KeyboardInterrupt
+    handler, so the bench would never end on the harness's SIGINT (nor write its report)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH", "")]))
@@ -115,6 +125,7 @@ class PrivateNetwork:
     def popen(self, argv: Sequence[str], **kwargs: Any) -> subprocess.Popen:
         """Start ``argv`` in the namespace (PYTHONPATH gets the repository, so ``python -m`` works)."""
         kwargs.setdefault("env", _env())
+        kwargs.setdefault("preexec_fn", _default_sigint)
         proc = subprocess.Popen(self.command(argv), **kwargs)
         self._children.append(proc)
         return proc

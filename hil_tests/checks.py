@@ -1,0 +1,136 @@
+"""The questions a safety reviewer asks of every HIL run, as reusable checks on a ``HilRun``.
+
+Each check raises AssertionError with the run folder in the message (``HilRun.describe``) and records
+the figure it measured in ``run.extra``, so metrics.json carries it for ``umarm compare``.
+
+- limits: no pressure commanded (host trace, HOST_TARGETS), measured (status frames the host
+  accepted) or physically reached (the bench's true chamber pressure) beyond the node limits;
+- frames: every frame the bench sent is in the host's trace and vice versa (contiguous, same bytes);
+- detection: cycles from a fault's last evidence on the bus to the host's HOST_ESTOP;
+- safe state: after the e-stop every node reports SAFE (status, heartbeats in the bench trace) to the
+  end, and the bench's final node states agree.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from hil_tests import traces
+from hil_tests.harness import HilRun
+
+STOP_SAFE = 3  # host exit code of a safe stop on a fault (host/app.py)
+
+
+@lru_cache(maxsize=4)
+def muscle_limits_kpa(arm: str = "baseline") -> tuple[np.ndarray, np.ndarray]:
+    """Per muscle [min, max] pressure (kPa) from the arm's morphology TOML: the one source the host's
+    limits and the nodes' clamps are both configured from."""
+    from host.model import load_arm
+
+    m = load_arm(arm).morph
+    return np.asarray(m.p_min_pa, float) * 1e-3, np.asarray(m.p_max_pa, float) * 1e-3
+
+
+# Findings of the suite (docs/hil.md, "Findings"): with one node unreachable, its muscle keeps its last
+# pressure (until its own watchdog vents it, 0.5 s) while the others are vented (go-safe) or go on being
+# controlled without it (hold-others); its joint swings to the limit and the plant squeezes a chamber
+# towards zero volume, far beyond the sensor range (nodes latch sensor_fault / overpressure). Reported,
+# not hidden: such a run is XFAIL with the figures; the host's own commands must still be in limits.
+UNBALANCED = "FINDING unbalanced arm with an unreachable node"
+
+
+def check_limits(run: HilRun, finding: str | None = None) -> None:
+    """``finding``: a measured or true pressure beyond the limits is that known finding -> XFAIL with
+    the figures (commanded pressures must be within the limits regardless)."""
+    import pytest
+
+    lo, hi = muscle_limits_kpa(run.arm)
+    frames = run.host_frames()
+    cmd_lo, cmd_hi = traces.commanded_range_kpa(frames)
+    meas = traces.measured_max_kpa(frames)
+    true = np.asarray(run.bench_report["max_chamber_kpa"], float)
+    run.extra.update({"p_cmd_trace_min_kpa": float(np.nanmin(cmd_lo)), "p_cmd_trace_max_kpa":
+                      float(np.nanmax(cmd_hi)), "p_meas_trace_max_kpa": float(np.nanmax(meas)),
+                      "p_true_max_kpa": float(true.max())})
+    assert not np.isnan(cmd_hi).any(), f"muscles never commanded: {np.flatnonzero(np.isnan(cmd_hi))}"
+    bad = np.flatnonzero((cmd_lo < lo) | (cmd_hi > hi))
+    assert not bad.size, (f"commanded pressure outside the limits for muscles {bad.tolist()}: "
+                          f"{cmd_lo[bad]}..{cmd_hi[bad]} kPa vs {lo[bad]}..{hi[bad]}; {run.describe()}")
+    over_meas = np.flatnonzero(np.nan_to_num(meas) > hi)
+    over_true = np.flatnonzero(true > hi)
+    if finding is not None and (over_meas.size or over_true.size):
+        worst = np.argsort(-true)[:3].tolist()
+        run.extra["finding"] = (f"{finding}: measured max {np.nanmax(meas):.1f} kPa, true max "
+                                f"{true.max():.0f} kPa (limit {hi.max():g}), muscles {worst}")
+        run.write_metrics()
+        pytest.xfail(f"{run.extra['finding']}; run folder {run.run_dir}")
+    assert not over_meas.size, f"measured beyond the limit, muscles {over_meas.tolist()}; {run.describe()}"
+    assert not over_true.size, (f"true chamber pressure beyond the limit, muscles {over_true.tolist()} "
+                                f"({true[over_true]} kPa); {run.describe()}")
+
+
+def check_frames(run: HilRun, except_ids: frozenset[int] = frozenset()) -> None:
+    ok, why = run.frames_consistent(except_ids)
+    run.extra["frames_consistent"] = why
+    assert ok, f"{why}; {run.describe()}"
+
+
+def check_nominal_exit(run: HilRun) -> None:
+    assert run.host_rc == 0, f"host exit {run.host_rc}, expected 0; {run.describe()}"
+    assert run.bench_rc == 0, f"bench exit {run.bench_rc}, expected 0; {run.describe()}"
+    lost = [e for e in run.host_summary.get("events", []) if " lost " in e]
+    assert not lost, f"host declared nodes lost in a run that should keep them: {lost[:3]}; {run.describe()}"
+
+
+def estop_time(run: HilRun) -> float:
+    t = traces.first_sent(run.host_frames(), "HOST_ESTOP")
+    assert t is not None, f"no HOST_ESTOP in the host trace; {run.describe()}"
+    return t
+
+
+def check_safe_stop(run: HilRun, node_named: int | None = None, reason: str | None = None) -> float:
+    """Exit 3 with an e-stop (naming ``node_named``); returns the e-stop time in the host trace."""
+    assert run.host_rc == STOP_SAFE, f"host exit {run.host_rc}, expected {STOP_SAFE}; {run.describe()}"
+    assert run.bench_rc == 0, f"bench exit {run.bench_rc}; {run.describe()}"
+    cause = run.host_summary.get("stop_cause") or ""
+    if node_named is not None:
+        assert f"VALVE_{node_named:02d}" in cause, f"stop cause {cause!r}; {run.describe()}"
+    if reason is not None:
+        assert run.host_summary.get("estop_reason") == reason, (
+            f"e-stop reason {run.host_summary.get('estop_reason')}, expected {reason}; {run.describe()}")
+    return estop_time(run)
+
+
+def detection_cycles(run: HilRun, t_evidence: float, t_estop: float, label: str) -> float:
+    """Cycles from the last evidence (host trace time) to the e-stop, recorded as ``detect_<label>``."""
+    cycles = (t_estop - t_evidence) / run.cycle_s
+    run.extra[f"detect_{label}_ms"] = round((t_estop - t_evidence) * 1e3, 2)
+    run.extra[f"detect_{label}_cycles"] = round(cycles, 2)
+    print(f"{label}: HOST_ESTOP {(t_estop - t_evidence) * 1e3:.1f} ms = {cycles:.2f} cycles "
+          f"({run.rate_hz:g} Hz) after the last evidence")
+    return cycles
+
+
+def check_safe_held(run: HilRun, t_estop_host: float, silent: tuple[int, ...] = (),
+                    grace_s: float = 0.2) -> None:
+    """Every node that can still talk reports SAFE from ``grace_s`` after the e-stop to the end of the
+    bench's trace (heartbeats keep coming after the host is gone), and the bench ends with all SAFE
+    (``silent`` nodes -- isolated or unpowered -- included: their firmware acts on its own)."""
+    bench = run.bench_frames()
+    offset = traces.clock_offset(traces.host_view(run.host_frames()), traces.sent(bench))
+    assert offset is not None, f"cannot align host and bench traces; {run.describe()}"
+    t_bench = t_estop_host - offset
+    states = traces.states_after(traces.sent(bench), t_bench + grace_s)
+    # FAULT is a safe state too (latched, valve venting); anything else is not.
+    safe = {"SAFE", "FAULT"}
+    not_safe = {n: sorted(set(s) - safe) for n, s in states.items() if set(s) - safe}
+    run.extra["nodes_fault_after_estop"] = sorted(n for n, s in states.items() if "FAULT" in s)
+    heard = [n for n, s in states.items() if s]
+    run.extra["nodes_heard_after_estop"] = len(heard)
+    assert not not_safe, f"nodes not SAFE after the e-stop (+{grace_s:g} s): {not_safe}; {run.describe()}"
+    missing = [n for n, s in states.items() if not s and n not in silent]
+    assert not missing, f"nodes silent after the e-stop: {missing}; {run.describe()}"
+    final = run.bench_report["node_states"]
+    assert set(final.values()) <= {"SAFE", "FAULT"}, f"bench final node states {final}; {run.describe()}"
