@@ -143,6 +143,7 @@ def test_sigterm_stops_safely_and_flushes_logs(tmp_path) -> None:
         if app.run_cycles == 30:
             os.kill(os.getpid(), signal.SIGTERM)
 
+    before = signal.getsignal(signal.SIGTERM)  # pytest plugins (hil_tests/conftest.py) may install one
     with Run(tmp_path, on_cycle=inject) as run:
         code = run.app.run()
     s = run.summary()
@@ -150,7 +151,7 @@ def test_sigterm_stops_safely_and_flushes_logs(tmp_path) -> None:
     assert s["stop_cause"] == "SIGTERM received" and s["estop_reason"] is None
     assert run.host_frames("HOST_ESTOP") == []  # an orderly stop, not an e-stop
     assert all(st == NodeState.SAFE for st in run.bench.bank.states)
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handler restored
+    assert signal.getsignal(signal.SIGTERM) is before  # the host restored the handler it found
     # logs: every control cycle in the state log, the trace readable and decodable with the DBC
     rows = run.folder.state_log.read_text().splitlines()
     assert len(rows) - 1 == s["metrics"]["control_cycles"] >= 30
