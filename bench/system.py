@@ -1,4 +1,5 @@
-"""The whole system in one process: the real host program against the emulated arm on a ``virtual`` bus.
+"""The whole system: the real host program against the emulated arm, the bench in a thread of this
+process on a ``virtual`` bus (``processes=1``) or in a child process on a ``unix:`` bus (``processes=2``).
 
 ``run_system`` is what ``umarm demo`` (and other whole-system commands) call. It wires, and adds nothing
 to, the two programs that already exist:
@@ -10,6 +11,9 @@ to, the two programs that already exist:
 * the bench: ``bench.runner.BenchRunner`` around an ``EmulatedArm`` (MuJoCo plant, 24 node firmwares,
   wire timing model, scenario faults, mocap emulation) with ONE bus handle and the ``MocapSender`` to the
   host's pose port, paced to the wall clock.
+
+Two processes (``_BenchProcess``, ``bench.system_child``) give host and bench a GIL and a core each; the
+thread mode below stays for tests and callers that want one process.
 
 Threads, not one asyncio loop (docs/bench.md, "Whole system in one process"): the host keeps its
 absolute-deadline scheduler and blocking loop unchanged (an event loop would mean a second, async
@@ -30,7 +34,13 @@ import itertools
 import json
 import math
 import os
+import pickle
+import select
+import shutil
+import signal
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -50,6 +60,7 @@ from host.model.arm import ArmModel, load_arm
 from host.pose_source import PoseSource
 from host.scheduler import MAX_RATE_HZ
 from host.tasks.spec import Task, load_task
+from host.unix_bus import UnixDatagramBus
 from plant.mocap_udp import MocapSender
 from plant.node_coupling import node_config_for_arm
 
@@ -60,6 +71,10 @@ WAIT_FOR_HOST_S = 60.0  # the bench waits this long for the host's first frame
 # GIL hand-over interval while both run: Python's default 5 ms is most of a 6.67 ms control cycle, so a
 # thread waiting for the GIL could miss a deadline behind one slice of the other (docs/bench.md).
 SWITCH_INTERVAL_S = 0.0005
+# What the whole-system commands (umarm demo, umarm figure8) use: the bench in its own process, so host
+# and bench do not share one GIL (docs/bench.md: loop rate and deadline misses measured in both modes).
+# run_system's own default stays 1 (tests, tools/bench_system.py, notebooks keep one process).
+WHOLE_SYSTEM_PROCESSES = 2
 
 
 @dataclass
@@ -103,6 +118,155 @@ class _BenchThread(threading.Thread):
         self._halt.set()
 
 
+class _BenchProcess:
+    """The bench in a child interpreter (``python -m bench.system_child``) on a ``unix:`` bus.
+
+    Same contract as ``_BenchThread`` (``start``, ``stop``, ``join``, ``is_alive``, ``error``,
+    ``host_seen``, ``cpu_s``) plus ``report()``. A plain subprocess rather than multiprocessing's spawn:
+    spawn re-runs the caller's ``__main__`` in the child, which breaks any script calling
+    ``run_system`` without a ``__main__`` guard. The child's stdin is its lifeline: closed (by ``stop``,
+    or by the parent dying) means stop; it prints ``ready`` once its bus is open and writes its report
+    to a file when it ends, whatever the reason.
+    """
+
+    def __init__(self, arm: ArmModel, scenario: Scenario | None, bus_dir: Path, pose_port: int,
+                 chunk_s: float = 0.25) -> None:
+        # beside the sockets (the bus ignores other names), so removing the directory removes them too
+        self._spec_path = bus_dir / "bench-spec.pkl"
+        self._report_path = bus_dir / "bench-report.json"
+        with open(self._spec_path, "wb") as fh:
+            pickle.dump({"arm": arm, "scenario": scenario, "bus_dir": str(bus_dir), "pose_port": pose_port,
+                         "report_path": str(self._report_path), "chunk_s": chunk_s}, fh)
+        self._proc: subprocess.Popen[bytes] | None = None
+        self.error: BaseException | None = None
+        self.host_seen = False
+        self.cpu_s = 0.0
+        self._report: dict[str, Any] | None = None
+
+    def start(self, timeout_s: float = WAIT_FOR_HOST_S) -> None:
+        """Start the child and wait until its bus is open (its model set-up happens before that)."""
+        self._proc = proc = subprocess.Popen(
+            [sys.executable, "-m", "bench.system_child", str(self._spec_path)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+        line = proc.stdout.readline() if ready else b""
+        if line.strip() != b"ready":
+            self.stop()
+            self.join(timeout=5.0)
+            reason = self.error or (f"no 'ready' after {timeout_s:g} s" if not ready else "it exited")
+            raise UmarmError(f"bench process did not start: {reason}")
+
+    def is_alive(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    def stop(self) -> None:
+        if self._proc is not None and self._proc.stdin is not None and not self._proc.stdin.closed:
+            with contextlib.suppress(OSError):
+                self._proc.stdin.close()
+
+    def join(self, timeout: float | None = None) -> None:
+        """Wait for the child; once stopped and still alive after ``timeout``, terminate (then kill) it:
+        it never outlives ``run_system``."""
+        proc = self._proc
+        if proc is None:
+            return
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout)
+        if proc.poll() is None and proc.stdin is not None and proc.stdin.closed:
+            proc.terminate()
+            try:
+                proc.wait(2.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if proc.poll() is not None:
+            if proc.stdout is not None:
+                proc.stdout.close()
+            self._collect(proc.returncode)
+
+    def _collect(self, returncode: int) -> None:
+        if self._report is not None or self.error is not None:
+            return
+        with contextlib.suppress(OSError):
+            self._spec_path.unlink()
+        try:
+            out = json.loads(self._report_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            self.error = RuntimeError(f"exited with code {returncode} without a report")
+            return
+        finally:
+            with contextlib.suppress(OSError):
+                self._report_path.unlink()
+        self.host_seen = bool(out.get("host_seen"))
+        self.cpu_s = float(out.get("cpu_s", 0.0))
+        if out.get("error"):
+            self.error = RuntimeError(out["error"])
+        self._report = out.get("report")
+
+    def report(self) -> dict[str, Any]:
+        if self._report is None:
+            raise UmarmError(f"bench process failed: {self.error}")
+        return self._report
+
+
+def bench_child_main(spec_path: str) -> int:
+    """The child's body (``python -m bench.system_child SPEC``): build the bench, print ``ready``, wait
+    for the host, run until stdin closes; always write the report file.
+
+    SIGINT is ignored: Ctrl-C reaches the whole process group, and the host (parent) must stop first
+    (its safe stop needs the nodes); stdin reaching EOF -- the parent closing it or dying -- stops us.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with open(spec_path, "rb") as fh:
+        spec = pickle.load(fh)  # written by our own parent a moment ago
+    halt = threading.Event()
+
+    def lifeline() -> None:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdin.buffer.read()
+        halt.set()
+
+    threading.Thread(target=lifeline, name="umarm-bench-lifeline", daemon=True).start()
+    t0 = time.thread_time()
+    out: dict[str, Any] = {"host_seen": False, "error": None, "report": None}
+    runner = bus = sender = None
+    try:
+        emulated = EmulatedArm(spec["arm"], spec["scenario"])
+        sender = MocapSender(spec["pose_port"])
+        bus = open_bus(f"unix:{spec['bus_dir']}", emulated.bus.protocol.bitrate)
+        runner = BenchRunner(emulated, bus, sender)
+        print("ready", flush=True)
+        # nothing else goes down the pipe: nobody reads it any more, and a full pipe would block us
+        sys.stdout.flush()
+        os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
+        if isinstance(bus, UnixDatagramBus):
+            bus.wait_for_peers(1, WAIT_FOR_HOST_S)
+        out["host_seen"] = runner.wait_for_host(WAIT_FOR_HOST_S, stop=halt.is_set)
+        if out["host_seen"]:
+            runner.run_chunks(math.inf, spec["chunk_s"], stop=halt.is_set)
+    except BaseException as exc:  # reported to the parent, which raises it as UmarmError
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    finally:
+        out["cpu_s"] = time.thread_time() - t0
+        if runner is not None:
+            report = runner.report()
+            report["pacing"] = dict(runner.pacing)
+            report["pacing"]["thread_cpu_s"] = out["cpu_s"]
+            out["report"] = report
+        if bus is not None:
+            with contextlib.suppress(Exception):
+                bus.shutdown()
+        if sender is not None:
+            with contextlib.suppress(Exception):
+                sender.close()
+        tmp = spec["report_path"] + ".tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(out, fh)
+        os.replace(tmp, spec["report_path"])
+    return 0 if out["error"] is None else 1
+
+
 def run_system(
     arm: ArmModel | str | Path,
     task: Task | str | Path,
@@ -115,6 +279,7 @@ def run_system(
     install_signals: bool | None = None,
     switch_interval_s: float = SWITCH_INTERVAL_S,
     linger_s: float = 0.0,
+    processes: int = 1,
 ) -> SystemRun:
     """Run ``task`` with the real host against the emulated ``arm``; return when the host stops.
 
@@ -123,11 +288,18 @@ def run_system(
     host's thread: keep it cheap. ``linger_s`` keeps the bench running that long after the host
     returned (what the nodes do on their own after a safe stop: watchdogs, venting). A bad arm, task or
     scenario raises ``UmarmError`` before anything runs.
+
+    ``processes`` 1: the bench in a thread of this process on a ``virtual`` bus (one GIL for both);
+    2: the bench in a spawned child process on a ``unix:`` bus in a private temporary directory (AF_UNIX
+    datagrams, no IP), so host and bench each get a core (docs/bench.md). The child is stopped and
+    joined, and the directory removed, on every exit path.
     """
     if not (0.0 < rate_hz <= MAX_RATE_HZ):
         raise UmarmError(f"control rate {rate_hz:g} Hz: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise UmarmError(f"duration {duration_s:g} s: expected a positive number of seconds")
+    if processes not in (1, 2):
+        raise UmarmError(f"processes {processes!r}: expected 1 (bench in a thread) or 2 (in a child process)")
     arm_model = arm if isinstance(arm, ArmModel) else load_arm(str(arm))
     node_config_for_arm(arm_model)  # the arm's pressure limits must suit the node firmware: fail early
     task_obj = task if isinstance(task, Task) else load_task(task)
@@ -140,15 +312,23 @@ def run_system(
     total = task_obj.duration_s if duration_s is None else duration_s
 
     channel = f"umarm-system-{os.getpid()}-{next(_channels)}"
-    emulated = EmulatedArm(arm_model, sc)
+    emulated = EmulatedArm(arm_model, sc) if processes == 1 else None
     pose = PoseSource("udp://127.0.0.1:0")
     sender = bench_bus = host_bus = None
+    bus_dir: Path | None = None
+    bench: _BenchThread | _BenchProcess | None = None
+    report: dict[str, Any] = {}
     cycle_times: list[float] = []
     try:
-        sender = MocapSender(pose.port)
-        bench_bus = open_bus(f"virtual:{channel}", proto.bitrate)
-        host_bus = open_bus(f"virtual:{channel}", proto.bitrate)
-        runner = BenchRunner(emulated, bench_bus, sender)
+        if processes == 1:
+            assert emulated is not None
+            sender = MocapSender(pose.port)
+            bench_bus = open_bus(f"virtual:{channel}", proto.bitrate)
+            host_bus = open_bus(f"virtual:{channel}", proto.bitrate)
+            runner = BenchRunner(emulated, bench_bus, sender)
+        else:
+            bus_dir = _bus_dir()
+            host_bus = open_bus(f"unix:{bus_dir}", proto.bitrate)
 
         def on_cycle(app: HostApp) -> None:
             cycle_times.append(time.monotonic())
@@ -157,28 +337,41 @@ def run_system(
 
         app = HostApp(arm_model, task_obj, cfg, host_bus, proto, pose, rate_hz, folder,
                       duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals)
-        bench = _BenchThread(runner)
         old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(switch_interval_s)
-        bench.start()
-        host_cpu0, wall0 = time.thread_time(), time.monotonic()
         try:
+            if processes == 1:
+                bench = _BenchThread(runner)
+                sys.setswitchinterval(switch_interval_s)
+                bench.start()
+            else:
+                assert bus_dir is not None and isinstance(host_bus, UnixDatagramBus)
+                bench = _BenchProcess(arm_model, sc, bus_dir, pose.port)
+                bench.start()
+                if not host_bus.wait_for_peers(1, WAIT_FOR_HOST_S):
+                    raise UmarmError(f"bench process: no peer on unix:{bus_dir} after {WAIT_FOR_HOST_S:g} s")
+            host_cpu0, wall0 = time.thread_time(), time.monotonic()
             code = app.run()
             host_cpu_s, wall_s = time.thread_time() - host_cpu0, time.monotonic() - wall0
             if linger_s > 0 and bench.is_alive():
                 bench.join(timeout=linger_s)  # the bench runs on meanwhile
         finally:  # every exit path (start-up failure, Ctrl-C) still leaves the bench's report
-            bench.stop()
-            bench.join(timeout=10.0)
+            if bench is not None:
+                bench.stop()
+                bench.join(timeout=10.0)
             sys.setswitchinterval(old_switch)
-            report = runner.report()
-            report["pacing"] = runner.pacing
-            report["pacing"]["thread_cpu_s"] = bench.cpu_s
+            if isinstance(bench, _BenchProcess):
+                with contextlib.suppress(UmarmError):  # no report: raised below, after the cleanup
+                    report = bench.report()
+            elif bench is not None:
+                report = runner.report()
+                report["pacing"] = runner.pacing
+                report["pacing"]["thread_cpu_s"] = bench.cpu_s
             bench_path = folder.root / "bench_report.json"
-            try:
-                bench_path.write_text(json.dumps(report, indent=2), encoding="utf-8")
-            except OSError as exc:
-                print(f"umarm system: cannot write {bench_path}: {exc}", file=sys.stderr)
+            if report:
+                try:
+                    bench_path.write_text(json.dumps(report, indent=2), encoding="utf-8")
+                except OSError as exc:
+                    print(f"umarm system: cannot write {bench_path}: {exc}", file=sys.stderr)
     finally:
         for closer in (host_bus, bench_bus):
             if closer is not None:
@@ -186,17 +379,30 @@ def run_system(
         if sender is not None:
             sender.close()
         pose.close()
-    if bench.error is not None:
-        raise UmarmError(f"bench thread failed: {type(bench.error).__name__}: {bench.error}") from bench.error
+        if bus_dir is not None:
+            shutil.rmtree(bus_dir, ignore_errors=True)
+    if bench is not None and bench.error is not None:
+        kind = "thread" if processes == 1 else "process"
+        raise UmarmError(f"bench {kind} failed: {type(bench.error).__name__}: {bench.error}") from bench.error
 
     summary = json.loads(folder.summary.read_text(encoding="utf-8"))
     summary["system"] = system_figures(cycle_times, report)
     summary["system"]["host_thread_cpu_s"] = host_cpu_s
     summary["system"]["host_wall_s"] = wall_s
+    summary["system"]["processes"] = processes
     folder.summary.write_text(json.dumps(summary, indent=2), encoding="utf-8")
     rrd = folder.recording if folder.recording.exists() else None
     return SystemRun(code, folder.root, summary, folder.root / f"can_trace.{cfg.logging.trace_format}",
                      rrd, folder.state_log, bench_path, metrics=summary["metrics"])
+
+
+def _bus_dir() -> Path:
+    """A private directory for the run's ``unix:`` bus; under /tmp when $TMPDIR is too long for the
+    socket paths (AF_UNIX allows 107 bytes)."""
+    base = tempfile.gettempdir()
+    if len(os.fsencode(base)) > 60 and os.path.isdir("/tmp"):
+        base = "/tmp"
+    return Path(tempfile.mkdtemp(prefix="umarm-bus-", dir=base))
 
 
 def system_figures(cycle_times: list[float], bench_report: dict[str, Any]) -> dict[str, Any]:

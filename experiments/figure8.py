@@ -125,9 +125,11 @@ class MethodRun:
 
 
 def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: Progress | None = None,
-               solver: SolverConfig | None = None, rate_hz: float = 150.0) -> MethodRun:
-    """One whole-system run of ``task`` with the given compliance update; run folder ``run_dir``."""
-    from bench.system import run_system  # MuJoCo and the bench load only when a run is made
+               solver: SolverConfig | None = None, rate_hz: float = 150.0,
+               processes: int | None = None) -> MethodRun:
+    """One whole-system run of ``task`` with the given compliance update; run folder ``run_dir``.
+    ``processes`` None: ``bench.system.WHOLE_SYSTEM_PROCESSES`` (the bench in its own process)."""
+    from bench.system import WHOLE_SYSTEM_PROCESSES, run_system  # MuJoCo and the bench load only now
 
     if method not in METHODS:
         raise UmarmError(f"method {method!r}: expected one of {', '.join(METHODS)}")
@@ -138,7 +140,8 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
         if strategy is not None:
             cfg = replace(cfg, controller=replace(cfg.controller, compliance_update=strategy))
         report = None if progress is None else (lambda done, total: progress(method, done, total))
-        res = run_system(arm, task, out_dir=run_dir, rate_hz=rate_hz, progress=report, host_config=cfg)
+        res = run_system(arm, task, out_dir=run_dir, rate_hz=rate_hz, progress=report, host_config=cfg,
+                         processes=processes or WHOLE_SYSTEM_PROCESSES)
     finally:
         if strategy is not None:
             strategy.close()
@@ -165,12 +168,13 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
 
 
 def run_figure8(arm: ArmModel, task: Task, out_dir: Path, methods: tuple[str, ...] = METHODS,
-                progress: Progress | None = None, solver: SolverConfig | None = None) -> dict[str, MethodRun]:
+                progress: Progress | None = None, solver: SolverConfig | None = None,
+                processes: int | None = None) -> dict[str, MethodRun]:
     """Both methods one after the other (never at the same time: they would share the two cores).
     A run stopped by a signal (Ctrl-C) ends the benchmark: its figures are kept, the next is not started."""
     runs: dict[str, MethodRun] = {}
     for m in methods:
-        runs[m] = run_method(arm, task, m, out_dir / m, progress, solver)
+        runs[m] = run_method(arm, task, m, out_dir / m, progress, solver, processes=processes)
         if str(runs[m].summary.get("stop_cause") or "").endswith(" received"):
             break
     return runs

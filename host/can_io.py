@@ -25,6 +25,12 @@ NMT_MIN_INTERVAL_S = 0.050
 ESTOP_MIN_INTERVAL_S = 0.020
 
 
+# Interfaces umarm ships itself, constructed by open_bus directly rather than through python-can's
+# ``can.interface`` entry point: that would need a re-install to take effect and would make python-can
+# import host code behind the host's back; here the spec parser and the error messages stay in one place.
+LOCAL_INTERFACES = ("unix",)
+
+
 class BusError(UmarmError):
     """A bus that cannot be opened or written (bad spec, missing interface, device down)."""
 
@@ -36,17 +42,20 @@ class BusSpec:
 
     @classmethod
     def parse(cls, text: str) -> BusSpec:
-        """``INTERFACE[:CHANNEL]``: ``socketcan:can0``, ``virtual:bench``, ``udp_multicast:239.0.0.1``."""
+        """``INTERFACE[:CHANNEL]``: ``socketcan:can0``, ``virtual:bench``, ``udp_multicast:239.0.0.1``,
+        ``unix:/tmp/umarm-bus`` (``host.unix_bus``: processes of one machine, AF_UNIX only)."""
         iface, sep, channel = text.partition(":")
         if not iface:
             raise BusError(
                 f"--bus {text!r}: expected INTERFACE[:CHANNEL], e.g. socketcan:can0 or virtual:bench"
             )
-        if iface not in can.interfaces.VALID_INTERFACES:
+        if iface not in can.interfaces.VALID_INTERFACES and iface not in LOCAL_INTERFACES:
             raise BusError(
                 f"--bus {text!r}: unknown python-can interface {iface!r}; expected one of "
-                f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
+                f"{', '.join(sorted(can.interfaces.VALID_INTERFACES | set(LOCAL_INTERFACES)))}"
             )
+        if iface in LOCAL_INTERFACES and not channel:
+            raise BusError(f"--bus {text!r}: expected {iface}:DIRECTORY, e.g. {iface}:/tmp/umarm-bus")
         return cls(iface, channel if sep else None)
 
     def __str__(self) -> str:
@@ -65,6 +74,10 @@ def open_bus(text: str, bitrate: int | None = None) -> can.BusABC:
     if bitrate is not None and spec.interface not in ("virtual", "udp_multicast", "socketcan"):
         kwargs["bitrate"] = bitrate
     try:
+        if spec.interface == "unix":
+            from host.unix_bus import UnixDatagramBus
+
+            return UnixDatagramBus(channel=spec.channel)
         return can.Bus(**kwargs)
     except Exception as exc:  # python-can raises many types (OSError, CanError, ImportError, ValueError)
         raise BusError(f"--bus {spec}: cannot open the bus: {type(exc).__name__}: {exc}") from None

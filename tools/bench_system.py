@@ -1,6 +1,8 @@
 """Whole-system timing in one process: the real host at 150 Hz and the bench thread, per GIL switch interval.
 
-Run: ``python tools/bench_system.py [--seconds 10] [--repeat 2] [--lost-after 3] [--nice -10]``. For each
+Run: ``python tools/bench_system.py [--seconds 10] [--repeat 2] [--lost-after 3] [--nice -10]
+[--processes 1|2]`` (2: the bench in a child process on a ``unix:`` bus; the switch interval then only
+affects the host's process). For each
 switch interval (0.5 ms, the ``bench.system`` default, and Python's 5 ms) it runs the shipped figure-8
 (one 8 s loop) through ``bench.system.run_system`` and prints one JSON line: exit code, control cycles,
 deadline misses, skipped cycles, host compute and lateness p99, achieved loop rate, wire load, the
@@ -27,6 +29,8 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=2, help="runs per switch interval (default 2)")
     ap.add_argument("--lost-after", type=int, default=3, help="supervision lost_after_cycles (default 3)")
     ap.add_argument("--nice", type=int, default=0, help="nice value for the runs (default 0 = unchanged)")
+    ap.add_argument("--processes", type=int, choices=(1, 2), default=1,
+                    help="1: bench in a thread (default); 2: bench in a child process on a unix: bus")
     args = ap.parse_args()
     base = HostConfig()
     cfg = replace(base, supervision=replace(base.supervision, lost_after_cycles=args.lost_after))
@@ -37,10 +41,11 @@ def main() -> int:
             print(f"run {k + 1}/{args.repeat}, switch interval {sw * 1e3:g} ms ...", file=sys.stderr)
             with tempfile.TemporaryDirectory() as tmp, raised_priority(args.nice) as nice:
                 r = run_system("baseline", task, tmp, host_config=cfg, duration_s=args.seconds,
-                               switch_interval_s=sw)
+                               switch_interval_s=sw, processes=args.processes)
             t, sy = r.summary["timing"], r.summary["system"]
             pc = sy["bench_pacing"]
             print(json.dumps({
+                "processes": args.processes,
                 "switch_ms": sw * 1e3, "nice": nice, "loadavg_1min": round(load, 2), "exit": r.exit_code,
                 "cycles": t["cycles"], "deadline_misses": t["deadline_misses"],
                 "skipped": t["skipped_cycles"],

@@ -19,7 +19,8 @@ import math
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bus", required=True,
-                   help="INTERFACE[:CHANNEL]: virtual:bench, udp_multicast:239.74.163.2, socketcan:vcan0")
+                   help="INTERFACE[:CHANNEL]: virtual:bench, udp_multicast:239.74.163.2, socketcan:vcan0, "
+                        "unix:/tmp/umarm-bus (processes of this machine, AF_UNIX only)")
     p.add_argument("--arm", required=True,
                    help="arm morphology: a built-in name (baseline, s_curve) or a TOML path")
     p.add_argument("--scenario", help="scenario TOML with the faults to inject (bench/scenarios/*.toml)")

@@ -1,10 +1,11 @@
 """``umarm demo``: the README's main job -- the whole system running the paper's figure-8.
 
-    umarm demo [--cycles 3] [--period S] [--arm baseline] [--out DIR] [--json]
+    umarm demo [--cycles 3] [--period S] [--arm baseline] [--out DIR] [--json] [--processes 1|2]
 
 The real host program (``HostApp``, what ``umarm host`` runs) drives the emulated arm (MuJoCo plant, 24
-valve-node firmwares, mocap emulation, CAN wire timing model) in one process on python-can's ``virtual``
-bus (``bench.system.run_system``): the shipped ``figure8`` task with the compliance profile switching
+valve-node firmwares, mocap emulation, CAN wire timing model) in a child process on a ``unix:`` bus
+(``--processes 1``: in a thread, one process, python-can's ``virtual`` bus; ``bench.system.run_system``,
+docs/bench.md has the loop rates of both): the shipped ``figure8`` task with the compliance profile switching
 every half-loop, ``--cycles``/``--period`` overriding the task file. A progress bar goes to stderr; the
 run folder gets the CAN trace, the rerun ``.rrd``, PNG plots (tip path vs target, compliance error,
 energy, pressures) and ``summary.json`` (the host's summary plus ``system`` and ``demo`` sections).
@@ -41,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="RUN_DIR", help="run folder (default: runs/demo-<UTC time>)")
     parser.add_argument("--json", action="store_true",
                         help=f"print only the summary as one JSON object ({', '.join(DEMO_KEYS)})")
+    parser.add_argument("--processes", type=int, choices=(1, 2), default=None,
+                        help="1: the bench in a thread of this process (virtual bus); 2: in a child process "
+                             "on a unix: bus (default: bench.system.WHOLE_SYSTEM_PROCESSES)")
 
 
 class ProgressBar:
@@ -159,7 +163,7 @@ def _save(fig: Any, path: Path) -> Path:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from bench.system import figure8_task, raised_priority, run_system
+    from bench.system import WHOLE_SYSTEM_PROCESSES, figure8_task, raised_priority, run_system
     from host.config import HostConfig
     from host.errors import UmarmError
     from host.logging.run_folder import RunFolder
@@ -179,7 +183,8 @@ def run(args: argparse.Namespace) -> int:
           f"{args.arm!r}, {task.duration_s:g} s in all; run folder {folder.root}", file=sys.stderr)
     try:
         with raised_priority() as nice:
-            result = run_system(arm, task, folder.root, progress=bar, host_config=cfg)
+            result = run_system(arm, task, folder.root, progress=bar, host_config=cfg,
+                                processes=args.processes or WHOLE_SYSTEM_PROCESSES)
     finally:
         bar.close()
     summary = demo_summary(result)

@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"DE generations per solve (default {SolverConfig.de_maxiter})")
     parser.add_argument("--de-popsize", type=int, default=SolverConfig.de_popsize,
                         help=f"DE population multiplier, x12 members (default {SolverConfig.de_popsize})")
+    parser.add_argument("--processes", type=int, choices=(1, 2), default=None,
+                        help="1: the bench in a thread of the host's process; 2: in a child process on a "
+                             "unix: bus (default: bench.system.WHOLE_SYSTEM_PROCESSES)")
     parser.add_argument("--out", help="run folder (default runs/figure8-<UTC time>)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--plot", metavar="DIR", help="write figure8.png here")
@@ -78,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     task = figure8_task(args.cycles, args.period, args.settle, args.lead_in)
     solver = SolverConfig(de_maxiter=args.de_maxiter, de_popsize=args.de_popsize)
     out_dir = RunFolder.create(args.out, command="figure8").root
-    runs = run_figure8(arm, task, out_dir, methods, _progress, solver)
+    runs = run_figure8(arm, task, out_dir, methods, _progress, solver, processes=args.processes)
     complete = tuple(runs) == methods and all(
         r.exit_code == 0 and str(r.figures.get("stop_cause") or "").startswith("task ")
         for r in runs.values())
