@@ -33,11 +33,10 @@ def muscle_limits_kpa(arm: str = "baseline") -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(m.p_min_pa, float) * 1e-3, np.asarray(m.p_max_pa, float) * 1e-3
 
 
-# Findings of the suite (docs/hil.md, "Findings"): with one node unreachable, its muscle keeps its last
-# pressure (until its own watchdog vents it, 0.5 s) while the others are vented (go-safe) or go on being
-# controlled without it (hold-others); its joint swings to the limit and the plant squeezes a chamber
-# towards zero volume, far beyond the sensor range (nodes latch sensor_fault / overpressure). Reported,
-# not hidden: such a run is XFAIL with the figures; the host's own commands must still be in limits.
+# A finding of the suite (docs/hil.md, "Findings"), fixed by the host's balanced stop and the plant's
+# bounds: with one node unreachable the arm went unbalanced and the plant squeezed a chamber towards zero
+# volume. No test passes it any more; check_limits(run, finding=...) still turns such a run into an XFAIL
+# with the figures for a future finding of the same kind.
 UNBALANCED = "FINDING unbalanced arm with an unreachable node"
 
 
@@ -103,12 +102,33 @@ def check_safe_stop(run: HilRun, node_named: int | None = None, reason: str | No
     return estop_time(run)
 
 
+def stop_decided_time(run: HilRun) -> float:
+    """When the host acted on the fault, in the host trace. A stop with a lost node is a balanced stop
+    (host/stop_sequence.py): the held and ramped targets start in the cycle that decided it, marked by the
+    HOST_SYNC carrying ``summary.stop_sequence.first_cycle``, and the e-stop follows the ramp; any other
+    stop sends HOST_ESTOP in the deciding cycle."""
+    seq = run.host_summary.get("stop_sequence")
+    if not seq:
+        return estop_time(run)
+    first = int(seq["first_cycle"]) & 0xFFFF
+    ts = [f.t for f in run.host_frames() if not f.rx and f.name == "HOST_SYNC" and f.signals
+          and int(f.signals["cycle"]) == first]
+    assert ts, f"no HOST_SYNC of the stop's first cycle {first}; {run.describe()}"
+    t_estop = estop_time(run)
+    run.extra["balanced_stop_estop_after_ms"] = round((t_estop - ts[0]) * 1e3, 1)
+    assert t_estop - ts[0] >= 0.9 * float(seq["duration_s"]), (
+        f"e-stop {t_estop - ts[0]:.3f} s after the stop began, before its {seq['duration_s']} s ramp ended; "
+        f"{run.describe()}")
+    return ts[0]
+
+
 def detection_cycles(run: HilRun, t_evidence: float, t_estop: float, label: str) -> float:
-    """Cycles from the last evidence (host trace time) to the e-stop, recorded as ``detect_<label>``."""
+    """Cycles from the last evidence (host trace time) to the stop (``t_estop``: the e-stop, or a balanced
+    stop's first frames, :func:`stop_decided_time`), recorded as ``detect_<label>``."""
     cycles = (t_estop - t_evidence) / run.cycle_s
     run.extra[f"detect_{label}_ms"] = round((t_estop - t_evidence) * 1e3, 2)
     run.extra[f"detect_{label}_cycles"] = round(cycles, 2)
-    print(f"{label}: HOST_ESTOP {(t_estop - t_evidence) * 1e3:.1f} ms = {cycles:.2f} cycles "
+    print(f"{label}: safe stop began {(t_estop - t_evidence) * 1e3:.1f} ms = {cycles:.2f} cycles "
           f"({run.rate_hz:g} Hz) after the last evidence")
     return cycles
 

@@ -75,16 +75,40 @@ def check_verdict_justified(run: HilRun) -> int:
 
 def check_loss_counted(run: HilRun) -> None:
     """Lost node frames: bench count == the gaps in the bench's own sent counters, and the host counted
-    one counter skip per gap in what it received (which is a contiguous run of what was sent)."""
+    one counter skip per gap in what it received (which is a contiguous run of what was sent).
+    A frame lost after the last one of its message leaves no gap: the bench may count one more per
+    message than its counters show where that message's next frame was due before the trace ended
+    (status one cycle, heartbeat 0.1 s after its last; EMCY, an event a node may send once, always)."""
     lost = count(run, r"lost NODE_.*")
-    _, missing = traces.counter_gaps(traces.sent(run.bench_frames()))
+    sent_frames = traces.sent(run.bench_frames())
+    _, missing = traces.counter_gaps(sent_frames)
+    t_end = max(f.t for f in sent_frames)
+    last_t: dict[str, float] = {}
+    for f in sent_frames:
+        if f.kind.startswith("NODE_"):
+            last_t[f.name] = f.t
+    per_msg = {k.split()[1]: n for acts in run.fault_counts().values() for k, n in acts.items()
+               if k.startswith("lost NODE_")}
+    syncs = [f.t for f in run.bench_frames() if f.rx and f.name == "HOST_SYNC"]
+    t_sync = max(syncs) if syncs else float("-inf")  # status frames answer SYNC: none is due after the last
+
+    def next_was_due(name: str) -> bool:
+        if name.startswith("NODE_EMCY") or name not in last_t:
+            return True
+        if name.startswith("NODE_STATUS"):
+            return t_sync > last_t[name] + 0.5 * run.cycle_s
+        return t_end - last_t[name] > 0.09  # heartbeat every 0.1 s
+
+    trailing_ok = sum(1 for name in per_msg if next_was_due(name))
     events, _ = traces.counter_gaps(traces.host_view(run.host_frames()))
     skips = run.host_rejected()["counter_skip"]
     run.extra.update({"lost_node_frames": lost, "lost_host_frames": count(run, r"lost HOST_.*"),
                       "host_counter_skips": skips})
     print(f"loss: bench lost {lost} node frames (counters show {missing} missing), host counted "
           f"{skips} skips for {events} gaps; host frames lost {count(run, r'lost HOST_.*')}")
-    assert lost == missing, f"bench counted {lost} lost, counters show {missing}; {run.describe()}"
+    assert missing <= lost <= missing + trailing_ok, (
+        f"bench counted {lost} lost, counters show {missing} (+ up to {trailing_ok} lost last frames); "
+        f"{run.describe()}")
     assert skips == events, f"host skips {skips} != {events} gaps in its trace; {run.describe()}"
 
 
@@ -183,8 +207,9 @@ def test_persistent_corruption_stops(private_net: PrivateNetwork, hil_run_dir: P
     t_stop = checks.check_safe_stop(run, node_named=12)
     checks.check_limits(run)
     checks.check_frames(run)
-    last = traces.last_status(run.host_frames(), 12, t_stop)
-    cycles = checks.detection_cycles(run, last, t_stop, "corrupted_node")
+    t_act = checks.stop_decided_time(run)
+    last = traces.last_status(run.host_frames(), 12, t_act)
+    cycles = checks.detection_cycles(run, last, t_act, "corrupted_node")
     assert cycles <= DETECT_CYCLES, run.describe()
     checks.check_safe_held(run, t_stop)
     run.write_metrics()
@@ -198,8 +223,9 @@ def test_node_lost_go_safe(private_net: PrivateNetwork, hil_run_dir: Path, scena
     run = fault_run(private_net, hil_run_dir, scenario, linger_s=1.2)
     t_stop = checks.check_safe_stop(run, node_named=node, reason="COMM_LOSS")
     checks.check_frames(run)
-    last = traces.last_status(run.host_frames(), node, t_stop)
-    cycles = checks.detection_cycles(run, last, t_stop, f"{scenario}_node_{node:02d}")
+    t_act = checks.stop_decided_time(run)  # a balanced stop: targets held/ramped, e-stop after the ramp
+    last = traces.last_status(run.host_frames(), node, t_act)
+    cycles = checks.detection_cycles(run, last, t_act, f"{scenario}_node_{node:02d}")
     assert cycles <= DETECT_CYCLES, f"{scenario}: {cycles:.2f} cycles; {run.describe()}"
     assert cycles >= LOST_AFTER - 1, f"stopped before the node was silent long enough; {run.describe()}"
     lost = [r["node"] for r in run.host_summary["nodes"] if r["lost"]]
@@ -217,7 +243,7 @@ def test_node_lost_go_safe(private_net: PrivateNetwork, hil_run_dir: Path, scena
         assert set(final.values()) <= {"SAFE", "FAULT"}, run.describe()
     else:
         checks.check_safe_held(run, t_stop, silent=silent)
-    checks.check_limits(run, finding=checks.UNBALANCED)  # last: it may XFAIL with the finding
+    checks.check_limits(run)
     run.write_metrics()
 
 
@@ -227,9 +253,9 @@ def test_node_dropout_hold_others(private_net: PrivateNetwork, hil_run_dir: Path
     (FAULT is left by RESET alone, which the policy does not send)."""
     run = fault_run(private_net, hil_run_dir, "node_dropout", host_config=HOLD_OTHERS)
     checks.check_frames(run)
-    # First: when the unbalanced-arm finding shows (nodes latch overpressure / sensor_fault, and once
-    # every node had, the host stopped: "every configured node is lost or faulted"), the run is XFAIL.
-    checks.check_limits(run, finding=checks.UNBALANCED)
+    # The lost node's pair is held, then vented with it (host/stop_sequence.py): no chamber beyond its
+    # limit (this was the XFAIL "unbalanced arm" finding, docs/hil.md).
+    checks.check_limits(run)
     assert run.host_rc == 0, run.describe()
     events = run.host_summary["events"]
     assert any("lost      VALVE_07" in e for e in events), run.describe()
@@ -307,7 +333,7 @@ def test_babbling_node(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
     assert run.node_row(2)["counter_errors"] >= gaps, f"uncounted flood loss; {run.describe()}"
     assert babbled > 100 and len(flood) > 100, run.describe()
     assert run.node_row(2)["counter_errors"] >= gaps, run.describe()  # the host's own count
-    cycles = checks.detection_cycles(run, flood[0], t_stop, "babbling")
+    cycles = checks.detection_cycles(run, flood[0], checks.stop_decided_time(run), "babbling")
     assert cycles <= DETECT_CYCLES, run.describe()
     # HOST_ESTOP (0x000) and NMT (0x001) win arbitration over the flood: the nodes got them.
     got = {f.name for f in run.bench_frames() if f.rx and f.name in ("HOST_ESTOP", "HOST_NMT")}
@@ -331,7 +357,8 @@ def test_stuck_valve(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
         fault = [f.t for f in run.host_frames() if f.rx and f.kind in ("NODE_STATUS", "NODE_HEARTBEAT")
                  and f.node == 3 and f.accepted and int(f.signals["state"]) == 4]
         assert fault, run.describe()
-        cycles = checks.detection_cycles(run, fault[0], t_stop, "stuck_valve_fault_state")
+        cycles = checks.detection_cycles(run, fault[0], checks.stop_decided_time(run),
+                                             "stuck_valve_fault_state")
         assert 0 <= cycles <= 1.5, run.describe()
         checks.check_safe_held(run, t_stop)
     run.write_metrics()

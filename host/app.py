@@ -39,6 +39,7 @@ from host.metrics import RunMetrics
 from host.model.arm import ArmModel
 from host.pose_source import PoseSource
 from host.scheduler import Scheduler
+from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
 from host.supervision import NodeSupervisor
 from host.tasks.reach import check_reachable
 from host.tasks.spec import Task
@@ -115,6 +116,11 @@ class HostApp:
         self.p_cmd_pa = np.full(24, np.nan)
         self.run_cycles = 0
         self.step_ns: list[int] = []  # controller step alone (IK + IC + PID), per cycle
+        self._tick_cycle = 0  # cycle number of the current tick (a stop's first frames use it)
+        # hold-others: pair r -> (time the loss was noticed, the pair's last two commands in Pa)
+        self._isolated: dict[int, tuple[float, np.ndarray]] = {}
+        self._rejoining: dict[int, tuple[float, np.ndarray]] = {}  # pair -> (rejoin time, targets then)
+        self.stop_sequence: dict[str, Any] | None = None  # the balanced stop, for the summary
 
     # -- events ------------------------------------------------------------------------------------
     def log_event(self, text: str, echo: bool = True) -> None:
@@ -247,6 +253,7 @@ class HostApp:
         duration = self.task.duration_s if self.duration_s is None else self.duration_s
         while True:
             tick = self.sched.wait()
+            self._tick_cycle = tick.cycle
             io.poll()
             if self.pose is not None:
                 self.pose.poll()
@@ -274,6 +281,8 @@ class HostApp:
             except ControllerFaultError as exc:
                 return Stop(f"controller fault: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP)
             self.step_ns.append(time.perf_counter_ns() - t_step)
+            if self.cfg.supervision.policy == "hold-others":
+                out.p_cmd = self._isolate_lost_pairs(out.p_cmd, tick.t_s)
             io.send_cycle(out.p_cmd / 1e3, tick.cycle, self._host_us())
             compute_ns = self.sched.done()  # read-to-send: the time-critical part of the cycle
             ctl.diagnose(out, meas)
@@ -283,6 +292,46 @@ class HostApp:
             self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
             if self.on_cycle is not None:
                 self.on_cycle(self)
+
+    def _isolate_lost_pairs(self, p_cmd: np.ndarray, t_s: float) -> np.ndarray:
+        """hold-others: the pair of a lost node leaves the control loop. Both its muscles keep their last
+        commands for ``node_vent_s`` (the lost muscle may hold that long before its watchdog vents it),
+        then ramp down to the safe pressure together; the pair rejoins once its nodes are back and
+        OPERATIONAL, blended from what it was sent to the controller's output over the controller's
+        ``ramp_s`` (like the start-up), its integrators held at zero while out of the loop."""
+        assert self.controller is not None
+        ctl, sup, sc = self.controller, self.sup, self.cfg.supervision
+        lost_pairs = pair_mask(sup.lost & sup.required)[0::2]
+        last = np.where(np.isnan(self.p_cmd_pa), ctl.p_safe, self.p_cmd_pa)
+        for r in np.flatnonzero(lost_pairs):
+            if int(r) not in self._isolated:
+                self._rejoining.pop(int(r), None)
+                self._isolated[int(r)] = (t_s, last[2 * r:2 * r + 2].copy())
+                self.log_event(f"isolate   pair {r}: VALVE_{2 * r + 1:02d}/VALVE_{2 * r + 2:02d} held "
+                               f"{sc.node_vent_s:g} s, then vented over {sc.stop_ramp_s:g} s")
+        for r in list(self._isolated):
+            k = slice(2 * r, 2 * r + 2)
+            if not lost_pairs[r] and (sup.state[k] == NodeState.OPERATIONAL).all():
+                del self._isolated[r]
+                self._rejoining[r] = (t_s, self.p_cmd_pa[k].copy())
+                self.log_event(f"rejoin    pair {r}: both nodes OPERATIONAL again")
+        if not self._isolated and not self._rejoining:
+            return p_cmd
+        p = p_cmd.copy()
+        for r, (t0, p_last) in self._isolated.items():
+            k = slice(2 * r, 2 * r + 2)
+            p[k] = balanced_targets(p_last, ctl.p_safe[k], np.ones(2, bool), t_s - t0, sc.node_vent_s,
+                                    sc.stop_ramp_s, ctl.p_lo[k], ctl.p_hi[k])
+        ramp_s = self.cfg.controller.ramp_s
+        for r, (t0, p_from) in list(self._rejoining.items()):
+            k = slice(2 * r, 2 * r + 2)
+            s = 1.0 if ramp_s <= 0 else min(1.0, (t_s - t0) / ramp_s)
+            p[k] = np.clip(p_from + s * (p_cmd[k] - p_from), ctl.p_lo[k], ctl.p_hi[k])
+            if s >= 1.0:
+                del self._rejoining[r]
+        ctl.loops.reset_pairs(np.array(sorted(set(self._isolated) | set(self._rejoining)), int))
+        ctl.commanded(p)
+        return p
 
     def _restart_returned_node(self) -> None:
         """hold-others: a node heard again after a loss (SAFE by its own watchdog) or a reboot
@@ -345,6 +394,8 @@ class HostApp:
         if self.controller is not None:
             safe = self.controller.safe_targets() / 1e3
         try:
+            if stop.reason is not None and self.phase == "run" and (self.sup.lost & self.sup.required).any():
+                self._balanced_stop()
             if stop.reason is not None:
                 io.estop(stop.reason, block=True)
                 self.log_event(f"HOST_ESTOP sent, reason {stop.reason.name}")
@@ -364,6 +415,37 @@ class HostApp:
             self.log_event(
                 f"safe stop could not reach the bus: {type(exc).__name__}: {exc}; node watchdogs will vent"
             )
+
+    def _balanced_stop(self) -> None:
+        """Before the e-stop (which vents every node that hears it): hold each pair with a lost node at
+        its last commands for ``node_vent_s`` while every other pair ramps down together, then ramp the
+        held pairs down too (host.stop_sequence). The first frames go out in the cycle that decided the
+        stop, so the stop's reaction time is unchanged; the e-stop follows the ramp."""
+        assert self.controller is not None
+        ctl, sup, io, sc = self.controller, self.sup, self.io, self.cfg.supervision
+        lost = sup.lost & sup.required
+        pairs = pair_mask(lost)
+        p_last = np.where(np.isnan(self.p_cmd_pa), ctl.p_safe, self.p_cmd_pa)
+        duration = stop_duration_s(bool(lost.any()), sc.node_vent_s, sc.stop_ramp_s)
+        first = self._tick_cycle
+        self.stop_sequence = {"first_cycle": first, "lost_nodes": [int(k) + 1 for k in np.flatnonzero(lost)],
+                              "held_pairs": [int(r) for r in np.flatnonzero(pairs[0::2])],
+                              "node_vent_s": sc.node_vent_s, "ramp_s": sc.stop_ramp_s, "duration_s": duration}
+        self.log_event(f"balanced stop: pairs {self.stop_sequence['held_pairs']} held {sc.node_vent_s:g} s, "
+                       f"every pair vented over {sc.stop_ramp_s:g} s, e-stop after {duration:g} s")
+        t0 = time.monotonic()
+        cycle = first
+        while True:
+            t = time.monotonic() - t0
+            p = balanced_targets(p_last, ctl.p_safe, pairs, t, sc.node_vent_s, sc.stop_ramp_s, ctl.p_lo,
+                                 ctl.p_hi)
+            io.send_cycle(p / 1e3, cycle, self._host_us())
+            self.sched.done()
+            if t >= duration:
+                break
+            cycle = self.sched.wait().cycle
+            io.poll()  # frames keep being traced; liveness stays as decided (the summary names the lost)
+            self._drain_supervisor_events()
 
     def _close(self) -> None:
         for closer in (self.state_log, self.recording, self.trace):
@@ -419,6 +501,7 @@ class HostApp:
             "nodes": self.sup.table(),
             "events": self.flags.events[-200:],
             "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes)},
+            "stop_sequence": self.stop_sequence,
         }
 
 

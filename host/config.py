@@ -44,7 +44,8 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
     top.reject_unknown(["controller", "supervision", "pose", "logging"])
     ctl = parse_controller(top.sub("controller"))
     s = top.sub("supervision")
-    s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s"])
+    s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s",
+                      "node_vent_s", "stop_ramp_s"])
     d = SupervisionConfig()
     nodes_raw = s.table.get("nodes", "all")
     if nodes_raw == "all":
@@ -67,6 +68,8 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
         policy=s.string("policy", d.policy, choices=POLICIES),
         max_e2e_errors=s.integer("max_e2e_errors", d.max_e2e_errors, lo=1),
         startup_timeout_s=s.number("startup_timeout_s", d.startup_timeout_s, lo=0.0, lo_open=True),
+        node_vent_s=s.number("node_vent_s", d.node_vent_s, lo=0.0, hi=10.0),
+        stop_ramp_s=s.number("stop_ramp_s", d.stop_ramp_s, lo=0.0, hi=10.0),
     )
     pose = top.sub("pose")
     pose.reject_unknown(["timeout_s", "startup_timeout_s"])

@@ -26,6 +26,10 @@ class SupervisionConfig:
     policy: str = "go-safe"  # on a lost or faulted node
     max_e2e_errors: int = 10  # per node, cumulative, before it counts as faulted
     startup_timeout_s: float = 5.0
+    # A lost node's muscle is assumed to hold its last command for this long (its own watchdog's vent
+    # time, node_emulator/node_params.toml watchdog.safe_after_s); its antagonist is held as long.
+    node_vent_s: float = 0.5
+    stop_ramp_s: float = 0.3  # balanced ramp of a pair from its last command to the safe pressure
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,10 @@ One physics step (``step``):
   4. the chambers advance to the new volumes V(L(q)): from the valves' mass flow (``valves`` source) or
      held at their targets (``ideal`` source, chamber pressure = target, for validation).
 
+  5. a divergence check: MuJoCo answers a non-finite or huge acceleration by logging "Nan, Inf or huge
+     value in QACC" and silently *resetting* the state; the plant raises ``PlantDivergedError`` instead
+     (also on a non-finite joint state or chamber pressure), so a run can never go on from nonsense.
+
 Why the two sources: the ideal source isolates the mechanics (it is what the model assumes: pressures
 fixed while the arm deflects); the valve source is what the node emulators drive, with the gas
 compressing as a sealed muscle contracts and the regulators restoring the pressure.
@@ -32,6 +36,11 @@ from plant.muscle_drive import MuscleDrive
 IDEAL = "ideal"
 VALVES = "valves"
 DEFAULT_TIMESTEP_S = 0.002
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+class PlantDivergedError(UmarmError):
+    """The simulation left the physical range (non-finite state or MuJoCo's bad-acceleration reset)."""
 
 
 class ArmPlant:
@@ -172,7 +181,12 @@ class ArmPlant:
         self.data.qfrc_applied[:] = tau
         if self._has_tip_force:
             self._apply_tip_force()
+        bad_qacc = self.data.warning[_BADQACC].number
         mujoco.mj_step(self.model, self.data)
+        if self.data.warning[_BADQACC].number != bad_qacc or not np.isfinite(
+                self.data.qpos.sum() + self.data.qvel.sum()):
+            self._diverged("MuJoCo reported a non-finite or huge joint acceleration (state reset)"
+                           if self.data.warning[_BADQACC].number != bad_qacc else "non-finite joint state")
         self._refresh_geometry()
         v1 = self._V
         if self.source == IDEAL:
@@ -184,6 +198,17 @@ class ArmPlant:
                 raise UmarmError(f"plant step: mdot_kg_s must be {N_MUSCLES} mass flows (kg/s), "
                                  f"got shape {np.shape(mdot_kg_s)}")
             self.chambers.step(mdot_kg_s, v1, self.dt)
+        if not np.isfinite(self.chambers.absolute_pa.sum()):
+            self._diverged("non-finite chamber pressure")
+
+    def _diverged(self, what: str) -> None:
+        p = self.chambers.gauge_pa
+        worst = int(np.nanargmax(np.where(np.isfinite(p), p, np.inf)))
+        raise PlantDivergedError(
+            f"plant diverged at t = {self.time:.4f} s: {what}; "
+            f"q = {np.round(self.data.qpos, 3).tolist()} rad, "
+            f"highest chamber: muscle {worst} at {p[worst] / 1e3:.4g} kPa gauge, volume "
+            f"{self.chambers.volume_m3[worst] * 1e6:.3g} ml")
 
     def settle(self, advance: Callable[[], None] | None = None, max_time_s: float = 20.0,
                qvel_tol: float = 1e-6, hold_s: float = 0.1, min_time_s: float = 0.0) -> float:

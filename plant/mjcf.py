@@ -13,6 +13,14 @@ frames, CoMs and the tip against the model at random q.
 Link 0 is welded to the world (no joints); links 1..6 carry U-joints 0..5.
 
 Collisions are off (contype = conaffinity = 0): the arm hangs free, and the plant's speed matters.
+
+Joint limits are a stiff stop: the range is the morphology's ``q_min_rad``/``q_max_rad`` (the same limits
+the host plans within), and the limit constraint uses ``solreflimit = "2 dt, 1"`` (time constant two
+timesteps, the stiffest MuJoCo integrates stably; critically damped) with ``solimplimit = "0.95 0.99
+0.001"`` (impedance near 1 from the first 1 mm of penetration). MuJoCo's default (20 ms, 0.9..0.95) is
+a soft spring that a muscle at full pressure pushes well past the limit; past it the antagonist is
+stretched towards its fibre length, where the McKibben volume vanishes. The constraint is inactive
+inside the range, so the statics there are unchanged.
 """
 
 from __future__ import annotations
@@ -63,6 +71,10 @@ def link_name(k: int) -> str:
 TIP_SITE = "tip"
 
 
+#: Joint-limit impedance (MuJoCo solimp: d0, d_width, width in rad); see the module docstring.
+LIMIT_SOLIMP = (0.95, 0.99, 0.001)
+
+
 def build_mjcf(arm: ArmModel, timestep_s: float = 0.002, integrator: str = "implicitfast") -> str:
     """The complete MJCF document for one arm."""
     morph = arm.morph
@@ -95,7 +107,8 @@ def build_mjcf(arm: ArmModel, timestep_s: float = 0.002, integrator: str = "impl
                     f'pos="{_vec(Rk.T @ (pivot0[i] - ok))}" '
                     f'axis="{_vec(Rk.T @ axis0[i])}" range="{qmin[i]:.17g} {qmax[i]:.17g}" '
                     f'damping="{damping[i]:.17g}" frictionloss="{friction[i]:.17g}" '
-                    f'armature="{armature[i]:.17g}"/>')
+                    f'armature="{armature[i]:.17g}" solreflimit="{2.0 * timestep_s:.17g} 1" '
+                    f'solimplimit="{_vec(LIMIT_SOLIMP)}"/>')
         lines.append(
             f'{indent}  <geom type="capsule" fromto="0 0 0 0 0 {-link.length_m:.17g}" '
             f'size="{link.radius_m:.17g}" contype="0" conaffinity="0" mass="0" rgba="0.6 0.6 0.7 1"/>')

@@ -10,6 +10,13 @@ which is exactly tau = -dU_act/dq with U_act = -sum p V(L(q)) at the current pre
 torque. MuJoCo fixed tendons are linear in q and could not express the routing's cross-axis term;
 spatial tendons would be a second geometry. Because the routing of U-joint j depends only on q_j and
 the Jacobian is assembled block by block, muscles of one U-joint never act on another.
+
+Chamber volume floor: the ideal McKibben volume (B^2 - L^2) L / (4 pi N^2) goes to zero as a muscle is
+stretched to its fibre length (L -> B, only reachable beyond the joint limits), and a sealed chamber's
+pressure would diverge with it. A real bladder never goes flat (wall thickness, end fittings), so the
+chamber volume the pneumatics see is floored at ``VOLUME_FLOOR_FRACTION`` of each muscle's volume at
+q = 0. Inside the joint limits the ideal volume stays above it (baseline: >= 21 % at +-0.7 rad), so
+the floor changes nothing there; the tension keeps the model's law (it depends on L and p only).
 """
 
 from __future__ import annotations
@@ -19,6 +26,9 @@ import numpy as np
 from host.model.mckibben import tension, volume
 from host.model.morphology import N_MUSCLES, N_UJOINTS, Morphology
 from host.model.routing import Routing
+
+#: Smallest chamber volume, as a fraction of the muscle's volume at q = 0 (see the module docstring).
+VOLUME_FLOOR_FRACTION = 0.1
 
 
 class MuscleDrive:
@@ -30,19 +40,21 @@ class MuscleDrive:
         self.N = morph.fiber_turns
         self._B6 = self.B.reshape(N_UJOINTS, 4)
         self._N6 = self.N.reshape(N_UJOINTS, 4)
+        self.volume_floor_m3 = VOLUME_FLOOR_FRACTION * volume(self.lengths(np.zeros(2 * N_UJOINTS)),
+                                                              self.B, self.N)
 
     def lengths(self, q: np.ndarray) -> np.ndarray:
         """Muscle lengths (24,) in the global muscle order 4 j + 2 a + s."""
         return self.routing.lengths(q).reshape(N_MUSCLES)
 
     def volumes(self, q: np.ndarray) -> np.ndarray:
-        """Chamber volumes V(L(q)) (24,) in m^3."""
-        return volume(self.lengths(q), self.B, self.N)
+        """Chamber volumes V(L(q)) (24,) in m^3, never below the bladder's floor."""
+        return np.maximum(volume(self.lengths(q), self.B, self.N), self.volume_floor_m3)
 
     def geometry(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(L (6, 4), dL/dq_j (6, 4, 2), V (24,)) at q: one routing evaluation serves torques and volumes."""
         L, dL, _ = self.routing.derivatives(q)
-        return L, dL, volume(L, self._B6, self._N6).reshape(N_MUSCLES)
+        return L, dL, np.maximum(volume(L, self._B6, self._N6).reshape(N_MUSCLES), self.volume_floor_m3)
 
     def torques_from(self, L: np.ndarray, dL: np.ndarray,
                      gauge_pa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

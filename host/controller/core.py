@@ -245,5 +245,10 @@ class Controller:
     def step_and_diagnose(self, meas: Measurement, t: float) -> StepOutput:
         return self.diagnose(self.step(meas, t), meas)
 
+    def commanded(self, p_cmd: np.ndarray) -> None:
+        """The targets the host actually sent when it overrode this cycle's output (a lost pair held or
+        vented, host.stop_sequence): the slew limit must continue from what the nodes were told."""
+        self.p_prev = np.minimum(np.maximum(np.asarray(p_cmd, float), self.p_lo), self.p_hi)
+
     def safe_targets(self) -> np.ndarray:
         return self.p_safe.copy()

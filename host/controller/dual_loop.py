@@ -44,6 +44,13 @@ class DualLoop:
         self.angle.reset()
         self.energy.reset()
 
+    def reset_pairs(self, pairs: np.ndarray) -> None:
+        """Zero the integral terms of the pairs in ``pairs`` (12 bools or indices): a pair held out of the
+        loop (its node lost, host.stop_sequence) cannot act, so integrating its error would only wind up
+        and overshoot when it rejoins."""
+        for pid in (self.angle, self.energy):
+            pid.integral[pairs] = 0.0
+
     def step(
         self,
         q_d: np.ndarray,

@@ -51,6 +51,11 @@ class Bench(threading.Thread):
         """Drop every frame node nn sends (a broken wire to that node)."""
         self.silenced.add(nn)
 
+    def isolate(self, nn: int) -> None:
+        """Cut node nn off the bus both ways (dropout, bus-off): its firmware runs on and its own
+        watchdog holds, then vents -- the case the host's balanced stop is for."""
+        self.bank.isolate(nn, True)
+
     def run(self) -> None:
         try:
             self._run()

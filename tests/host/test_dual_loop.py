@@ -175,3 +175,19 @@ def test_bounds_keep_the_differential() -> None:
     )
     assert cmd.p_plus[0] == pytest.approx(400e3)
     assert cmd.p_plus[0] - cmd.p_minus[0] == pytest.approx(390e3 - 300e3 + 2 * cmd.differential[0])
+
+
+def test_reset_pairs_clears_only_those_integrators() -> None:
+    """A pair held out of the loop (its node lost) must not keep an integral that would kick it when it
+    rejoins; the other pairs keep theirs."""
+    loop = DualLoop(GAINS, 3, np.zeros(6), np.full(6, 400e3))
+    z = np.zeros(3)
+    for _ in range(30):
+        loop.step(np.full(3, 0.1), z, np.full(3, 10.0), np.full(3, 5.0), np.full(3, 1e-4), np.full(3, 200e3),
+                  np.full(3, 200e3), DT)
+    assert (np.abs(loop.angle.integral) > 0).all() and (np.abs(loop.energy.integral) > 0).all()
+    kept_a, kept_e = loop.angle.integral[[0, 2]].copy(), loop.energy.integral[[0, 2]].copy()
+    loop.reset_pairs(np.array([1]))
+    assert loop.angle.integral[1] == 0.0 and loop.energy.integral[1] == 0.0
+    np.testing.assert_array_equal(loop.angle.integral[[0, 2]], kept_a)
+    np.testing.assert_array_equal(loop.energy.integral[[0, 2]], kept_e)

@@ -208,3 +208,85 @@ def test_unreachable_task_fails_at_startup_with_exit_2(tmp_path) -> None:
     s = run.summary()
     assert s["exit_code"] == 2 and s["metrics"]["control_cycles"] == 0
     assert run.host_frames("HOST_ESTOP") == []
+
+
+def _targets_by_cycle(run: Run) -> tuple[list[float], np.ndarray, list[int], float | None]:
+    """(time, 24 targets kPa, SYNC cycle) per host cycle as the bench received them, and the first
+    HOST_ESTOP time; a cycle = 5 HOST_TARGETS frames then HOST_SYNC."""
+    rx = PROTO.receiver()
+    cur = np.full(24, np.nan)
+    ts, rows, cycles, t_estop = [], [], [], None
+    for m in run.bench.frames_from_host:
+        f = rx.receive(m)
+        if f is None:
+            continue
+        if f.name.startswith("HOST_TARGETS_"):
+            k = int(f.name[-1]) - 1
+            for j, slot in enumerate("abcde"):
+                if 5 * k + j < 24:
+                    cur[5 * k + j] = f.signals[f"target_{slot}"]
+        elif f.name == "HOST_SYNC":
+            ts.append(m.timestamp)
+            rows.append(cur.copy())
+            cycles.append(int(f.signals["cycle"]))
+        elif f.name == "HOST_ESTOP" and t_estop is None:
+            t_estop = m.timestamp
+    return ts, np.asarray(rows), cycles, t_estop
+
+
+def test_unreachable_node_go_safe_keeps_its_pair_balanced(tmp_path) -> None:
+    """Node 05 off the bus both ways: it holds its last target until its own watchdog vents it (0.5 s),
+    so the host holds its antagonist (node 06) at the last command for node_vent_s, ramps every other
+    pair down at once and the held pair after, and sends the e-stop only then."""
+
+    def inject(app: HostApp) -> None:
+        if app.run_cycles == 40:
+            run.bench.isolate(5)
+
+    with Run(tmp_path, on_cycle=inject) as run:
+        code = run.app.run()
+    s = run.summary()
+    assert code == 3 and s["estop_reason"] == "COMM_LOSS" and "VALVE_05" in s["stop_cause"]
+    seq = s["stop_sequence"]
+    assert seq["lost_nodes"] == [5] and seq["held_pairs"] == [2]
+    ts, p, cycles, t_estop = _targets_by_cycle(run)
+    i0 = cycles.index(seq["first_cycle"])  # the first stop cycle, sent in the cycle that decided it
+    t0 = ts[i0]
+    last_ctl = p[i0 - 1]
+    assert (p >= 0.0).all() and (p <= 400.0).all()
+    # the lost pair: both muscles at their last commands for the vent time (0.5 s less one cycle) ...
+    held = [i for i in range(i0, len(ts)) if ts[i] - t0 < 0.5 - 1.5 / RATE]
+    assert len(held) >= 0.5 * RATE - 3
+    np.testing.assert_allclose(p[held][:, 4:6], np.broadcast_to(last_ctl[4:6], (len(held), 2)), atol=0.5)
+    # ... while every other pair went down together, its pressure difference never growing
+    others = np.r_[0:4, 6:24]
+    assert (p[held[-1], others] <= 0.5).all()
+    diff = np.abs(p[i0 - 1:, 0::2] - p[i0 - 1:, 1::2])
+    assert (np.diff(diff, axis=0) <= 0.5 + 1e-9).all()  # 0.5 kPa: the DBC's resolution
+    # then the held pair too; the e-stop (which vents every node that hears it) only after the ramp
+    assert (p[-1] == 0.0).all()
+    assert t_estop is not None and t_estop - t0 >= 0.5 + 0.3 - 1.5 / RATE
+    assert all(st == NodeState.SAFE for st in run.bench.bank.states)
+
+
+def test_unreachable_node_hold_others_isolates_its_pair(tmp_path) -> None:
+    """hold-others: the lost node's pair leaves the loop held at its last commands for node_vent_s, then
+    both ramp to the safe pressure; the other 11 pairs stay under control."""
+    cfg = HostConfig(supervision=SupervisionConfig(policy="hold-others"))
+
+    def inject(app: HostApp) -> None:
+        if app.run_cycles == 40:
+            run.bench.isolate(5)
+
+    with Run(tmp_path, cfg=cfg, on_cycle=inject, duration_s=2.0) as run:
+        code = run.app.run()
+    s = run.summary()
+    assert code == 0, s["stop_cause"]
+    assert any("isolate   pair 2" in e for e in s["events"])
+    _ts, p, cycles, _ = _targets_by_cycle(run)
+    # the orderly stop's frames all carry the next cycle number: the row before them is the last control
+    end = cycles.index(cycles[-1]) - 1
+    assert (p[end, 4:6] == 0.0).all()  # vented by the end (isolated ~0.6 s, vent 0.5 s + ramp 0.3 s)
+    assert (p[:, 4:6] <= 400.0).all()
+    assert np.abs(p[40:end, 4] - p[40:end, 5]).max() <= np.abs(p[40, 4] - p[40, 5]) + 30.0
+    assert p[end, np.r_[0:4, 6:24]].max() > 20.0  # the others are still pressurised and controlled

@@ -167,3 +167,61 @@ def test_bad_inputs_raise_clear_errors(arm: ArmModel, plant: ArmPlant) -> None:
         plant.step(np.zeros(12))
     with pytest.raises(UmarmError, match="no such morphology"):
         ArmPlant("/nonexistent/arm.toml")
+
+
+def test_joint_limit_is_a_stiff_stop(arm: ArmModel, plant: ArmPlant) -> None:
+    """The unreachable-node fault: one muscle of a pair regulated at full pressure, every other chamber
+    vented. The joint swings into its limit and stays within 0.02 rad of it (MuJoCo's default soft limit
+    let it through by 0.07 rad, stretching the antagonist towards zero volume)."""
+    q0, p0 = arm.default_state()
+    plant.reset(q0, p0)
+    plant.use_valves()
+    target = np.zeros(N_MUSCLES)
+    target[0] = 400e3  # pair 0 "+": drives q[0] positive
+    q_peak = 0.0
+    for _ in range(1500):  # 3 s
+        plant.step(np.clip(2e-8 * (target - plant.chamber_gauge_pa), -2e-3, 1e-3))  # a crude regulator
+        q_peak = max(q_peak, plant.q[0])
+    assert q_peak > arm.q_max[0] - 0.01  # it did reach the limit
+    assert q_peak < arm.q_max[0] + 0.02
+    assert plant.chamber_volume_m3[1] > 0.15 * arm.muscle_volumes(np.zeros(N_AXES))[1]
+
+
+def test_chamber_volume_never_goes_flat(arm: ArmModel, plant: ArmPlant) -> None:
+    """Beyond the joint limits the ideal McKibben volume goes to zero and negative (L -> B); the chamber
+    keeps a floor of 10 % of its q = 0 volume, so a sealed chamber's pressure stays bounded."""
+    from host.model.mckibben import volume
+    from plant.muscle_drive import VOLUME_FLOOR_FRACTION
+
+    drive = plant.muscles
+    v_home = drive.volumes(np.zeros(N_AXES))
+    q = np.full(N_AXES, 1.2)  # far past the 0.7 rad limits
+    ideal = volume(drive.lengths(q), drive.B, drive.N)
+    assert ideal.min() < 0.0
+    np.testing.assert_allclose(drive.volumes(q).min(), VOLUME_FLOOR_FRACTION * v_home.min())
+    # inside the limits the floor changes nothing
+    q_lim = np.tile(arm.q_max[:2], 6)
+    np.testing.assert_array_equal(drive.volumes(q_lim), volume(drive.lengths(q_lim), drive.B, drive.N))
+    # a sealed chamber forced there: p V = const, so at most 1 / VOLUME_FLOOR_FRACTION times its pressure
+    plant.reset(np.zeros(N_AXES), 200e3)
+    plant.use_valves()
+    p_abs0 = plant.chambers.absolute_pa
+    plant.data.qpos[:] = q
+    plant.step()
+    assert np.all(np.isfinite(plant.chamber_gauge_pa))
+    assert np.all(plant.chambers.absolute_pa <= p_abs0 * v_home / drive.volume_floor_m3 * (1 + 1e-9))
+
+
+def test_divergence_raises_instead_of_continuing(arm: ArmModel) -> None:
+    """MuJoCo resets the state on a huge acceleration and carries on; the plant raises, naming it."""
+    from plant.arm_plant import PlantDivergedError
+
+    plant = ArmPlant(arm)
+    plant.set_ideal_pressures(np.r_[1e14, np.zeros(N_MUSCLES - 1)])  # finite, absurd
+    with pytest.raises(PlantDivergedError, match="huge joint acceleration"):
+        for _ in range(10):
+            plant.step()
+    plant = ArmPlant(arm)
+    plant.use_valves()
+    with pytest.raises(PlantDivergedError, match="non-finite chamber pressure"):
+        plant.step(np.full(N_MUSCLES, np.nan))
