@@ -78,7 +78,9 @@ def check_loss_counted(run: HilRun) -> None:
     one counter skip per gap in what it received (which is a contiguous run of what was sent).
     A frame lost after the last one of its message leaves no gap: the bench may count one more per
     message than its counters show where that message's next frame was due before the trace ended
-    (status one cycle, heartbeat 0.1 s after its last; EMCY, an event a node may send once, always)."""
+    (status one cycle, heartbeat 0.1 s after its last; EMCY, an event a node may send once, always).
+    Likewise a frame lost before the first one of its message leaves no gap; every node sender starts its
+    alive counter at 0, so the first counter seen tells how many such leading frames are unaccounted."""
     lost = count(run, r"lost NODE_.*")
     sent_frames = traces.sent(run.bench_frames())
     _, missing = traces.counter_gaps(sent_frames)
@@ -100,6 +102,12 @@ def check_loss_counted(run: HilRun) -> None:
         return t_end - last_t[name] > 0.09  # heartbeat every 0.1 s
 
     trailing_ok = sum(1 for name in per_msg if next_was_due(name))
+    first_alive: dict[int, int] = {}
+    for f in sent_frames:
+        if f.kind.startswith("NODE_") and f.signals is not None and "alive" in f.signals:
+            first_alive.setdefault(f.frame_id, int(f.signals["alive"]))
+    leading = sum(first_alive.values())  # counters start at 0: these frames were lost before the first
+    trailing_ok += leading
     events, _ = traces.counter_gaps(traces.host_view(run.host_frames()))
     skips = run.host_rejected()["counter_skip"]
     run.extra.update({"lost_node_frames": lost, "lost_host_frames": count(run, r"lost HOST_.*"),
@@ -107,7 +115,7 @@ def check_loss_counted(run: HilRun) -> None:
     print(f"loss: bench lost {lost} node frames (counters show {missing} missing), host counted "
           f"{skips} skips for {events} gaps; host frames lost {count(run, r'lost HOST_.*')}")
     assert missing <= lost <= missing + trailing_ok, (
-        f"bench counted {lost} lost, counters show {missing} (+ up to {trailing_ok} lost last frames); "
+        f"bench counted {lost} lost, counters show {missing} (+ up to {trailing_ok} lost first/last frames); "
         f"{run.describe()}")
     assert skips == events, f"host skips {skips} != {events} gaps in its trace; {run.describe()}"
 
