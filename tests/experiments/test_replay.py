@@ -41,7 +41,10 @@ def test_bench_run_replayed_into_the_bench_reproduces_its_joint_angles(bench_run
     assert ok.mean() > 0.99  # every control cycle found its HOST_SYNC in the trace
     moving = np.std(res.q_recorded[ok], axis=0)
     assert moving.max() > 0.02  # the run really moved the arm, so the check below means something
-    assert np.all(res.joint_rmse_rad < 0.01)
+    # The recorded angles carry the mocap's 2 mrad noise and the recording run's wall-clock timing
+    # (bench in its own process, paced to the wall clock), which a lock-step replay cannot repeat:
+    # observed 0.003-0.014 rad per joint over repeated runs, so 0.02 rad (about 1 degree) is the bound.
+    assert np.all(res.joint_rmse_rad < 0.02)
     assert np.all(res.joint_rmse_rad < 0.5 * np.maximum(moving, 0.01))
     # a time-shifted comparison is much worse: the match is in time, not just in the mean posture
     shift = 60  # 0.4 s at 150 Hz
