@@ -17,7 +17,6 @@ switching starts, to the end), and the update rate from the controller's count o
 from __future__ import annotations
 
 import copy
-import csv
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -30,6 +29,7 @@ from experiments.ic_solvers import SolverConfig
 from host.config import HostConfig
 from host.errors import UmarmError
 from host.fields import read_toml
+from host.logging.state_log import read_state_log
 from host.model import ArmModel
 from host.tasks.spec import Task, parse_task, resolve_task_path
 
@@ -81,13 +81,7 @@ class Series:
 
 
 def read_series(state_csv: Path) -> Series:
-    try:
-        with state_csv.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise UmarmError(f"{state_csv}: cannot read the state log: {exc.strerror}") from None
-    if not rows:
-        raise UmarmError(f"{state_csv}: no control cycles logged (the run stopped during start-up?)")
+    rows = read_state_log(state_csv)
 
     def col(name: str) -> np.ndarray:
         return np.array([float(r[name]) if r[name] != "" else np.nan for r in rows])

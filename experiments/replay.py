@@ -24,7 +24,6 @@ off the DBC's senders (``bench.frames``), never from ID arithmetic.
 
 from __future__ import annotations
 
-import csv
 import struct
 import zlib
 from collections.abc import Callable
@@ -40,6 +39,7 @@ from dbc.names import N_NODES, SYNC, TARGET_SIGNALS, slot_muscle
 from dbc.protocol import Protocol, load_protocol
 from host.controller.config import PROTOCOL_MAX_KPA
 from host.errors import UmarmError
+from host.logging.state_log import read_state_log
 from host.model import ArmModel
 
 SOURCES = ("regulators", "ideal")
@@ -161,14 +161,8 @@ def _nonzero(counts: dict[str, int]) -> dict[str, int]:
 
 
 def read_angles(path: Path) -> RecordedAngles:
-    try:
-        with path.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise UmarmError(f"{path}: cannot read: {exc.strerror}") from None
+    rows = read_state_log(path)
     need = ["cycle"] + [f"q{k}" for k in range(12)]
-    if not rows:
-        raise UmarmError(f"{path}: no rows (the run logged no control cycle)")
     missing = [c for c in need if c not in rows[0]]
     if missing:
         raise UmarmError(f"{path}: not a host state.csv, missing columns {', '.join(missing)}")

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from host.controller.core import StepOutput
+from host.errors import UmarmError
 from host.tasks.compliance import vec
 
 AXES = [f"{n}{k}" for n in ("q", "q_d") for k in range(12)]
@@ -81,3 +82,16 @@ class StateLog:
         if not self._fh.closed:
             self._fh.flush()
             self._fh.close()
+
+
+def read_state_log(path: Path) -> list[dict[str, str]]:
+    """The rows of a state log as written above, one dict per control cycle (the reader beside the writer,
+    so every analysis reads the file one way). A missing file or an empty log is a UmarmError."""
+    try:
+        with Path(path).open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise UmarmError(f"{path}: cannot read the state log: {exc.strerror}") from None
+    if not rows:
+        raise UmarmError(f"{path}: no control cycles logged (the run stopped during start-up?)")
+    return rows
