@@ -81,7 +81,8 @@ class CyclicTargets:
     """The host's cyclic frames reduced to what holding pressures needs, encoded through the DBC.
 
     Every control cycle (150 Hz by default, the DBC's rate): HOST_SYNC and the five HOST_TARGETS frames;
-    NMT START (all nodes) whenever a node is not OPERATIONAL yet, e.g. after its boot self-test. This is
+    NMT START (all nodes, at most once per the DBC's NMT minimum gap) whenever a node is not OPERATIONAL
+    yet, e.g. after its boot self-test. This is
     not the host controller, only the bus traffic an experiment needs to keep the nodes regulating.
     Tests that script the node states themselves pass ``auto_start=False`` and send ``nmt`` frames
     (same sender, so one alive counter), and ``set_pressures(None)`` sends SYNC without targets.
@@ -95,6 +96,8 @@ class CyclicTargets:
         self._targets = self.protocol.targets_sender()
         self._sync = self.protocol.sender(SYNC)
         self._nmt = self.protocol.sender(NMT)
+        self._nmt_gap = self.protocol.min_interval_s(NMT) or 0.0  # the spacing the bus budget assumes
+        self._last_start = -math.inf
         self._next = 0.0
         self._cycle = 0
         self.pressures_kpa: np.ndarray | None = np.zeros(24)
@@ -118,8 +121,9 @@ class CyclicTargets:
         self._next += self.period * (math.floor((t + 1e-12 - self._next) / self.period) + 1)
         out = []
         if (self.auto_start and any(s != NodeState.OPERATIONAL for s in states)
-                and all(s != NodeState.BOOT for s in states)):
+                and all(s != NodeState.BOOT for s in states) and t - self._last_start >= self._nmt_gap):
             out.append(self.nmt(NmtCommand.START, t))
+            self._last_start = t
         out.append(self._sync.encode({"cycle": self._cycle & 0xFFFF,
                                       "host_time_us": int(t * 1e6) & 0xFFFFFFFF}, t))
         self._cycle += 1
