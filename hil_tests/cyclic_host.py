@@ -11,21 +11,23 @@ import itertools
 import time
 
 import can
+import numpy as np
 
-from dbc.names import NMT, SYNC, NmtCommand, NodeState
+from dbc.names import NodeState
 from dbc.protocol import load_protocol
+from plant.node_coupling import CyclicTargets
 
 
 def run(interface: str, channel: str, seconds: float, pressure_kpa: float = 100.0,
         rate_hz: float = 150.0) -> dict:
     """Drive the bus for ``seconds``; per-node status counts, last states and pressures, rejections."""
     proto = load_protocol()
-    sync, nmt, targets = proto.sender(SYNC), proto.sender(NMT), proto.targets_sender()
+    cyclic = CyclicTargets(proto, rate_hz=rate_hz)  # SYNC + targets, START while nodes are not up
+    cyclic.set_pressures(np.full(24, pressure_kpa * 1e3))
     rx = proto.receiver()
     kwargs = {"hop_limit": 0} if interface == "udp_multicast" else {}
     bus = can.Bus(interface=interface, channel=channel, **kwargs)
     print("READY", flush=True)
-    period = 1.0 / rate_hz
     states: dict[int, int] = {}
     pressure: dict[int, float] = {}
     status_count: dict[int, int] = {}
@@ -33,23 +35,19 @@ def run(interface: str, channel: str, seconds: float, pressure_kpa: float = 100.
     first_all_operational = None
     own_ids = {m.frame_id for m in proto.messages if m.senders == ["HOST"]}
     echoes = 0
-    last_nmt = -1.0
     t0 = time.monotonic()
     k = 0
     try:
         while (now := time.monotonic() - t0) < seconds:
-            if now >= k * period:
-                operational = len(states) == 24 and all(s == NodeState.OPERATIONAL for s in states.values())
-                if operational and first_all_operational is None:
-                    first_all_operational = now
-                if not operational and now - last_nmt >= 0.1:
-                    bus.send(nmt.encode({"command": int(NmtCommand.START), "node_id": 0}))
-                    last_nmt = now
-                bus.send(sync.encode({"cycle": k & 0xFFFF, "host_time_us": int(now * 1e6) & 0xFFFFFFFF}))
-                for msg in targets.encode([pressure_kpa] * 24):
-                    bus.send(msg)
-                k += 1
-            msg = bus.recv(timeout=max(0.0, min(k * period - (time.monotonic() - t0), 0.002)))
+            # a node not heard yet counts as needing START (BOOT would hold START back)
+            known = [NodeState(states.get(nn, NodeState.PRE_OPERATIONAL)) for nn in range(1, 25)]
+            if first_all_operational is None and all(st == NodeState.OPERATIONAL for st in known):
+                first_all_operational = now
+            frames = cyclic.due(now, known)
+            for out in frames:
+                bus.send(out)
+            k += bool(frames)
+            msg = bus.recv(timeout=0.001)
             while msg is not None:
                 if msg.arbitration_id in own_ids:  # udp_multicast echoes a process's own frames
                     echoes += 1
