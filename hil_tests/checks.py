@@ -116,8 +116,10 @@ def stop_decided_time(run: HilRun) -> float:
     assert ts, f"no HOST_SYNC of the stop's first cycle {first}; {run.describe()}"
     t_estop = estop_time(run)
     run.extra["balanced_stop_estop_after_ms"] = round((t_estop - ts[0]) * 1e3, 1)
-    assert t_estop - ts[0] >= 0.9 * float(seq["duration_s"]), (
-        f"e-stop {t_estop - ts[0]:.3f} s after the stop began, before its {seq['duration_s']} s ramp ended; "
+    # a bus fault during the stop ends it early (most nodes lost at once: e-stop now)
+    planned = float(seq.get("aborted_after_s", seq["duration_s"]))
+    assert t_estop - ts[0] >= 0.9 * planned, (
+        f"e-stop {t_estop - ts[0]:.3f} s after the stop began, before its {planned} s ramp ended; "
         f"{run.describe()}")
     return ts[0]
 

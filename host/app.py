@@ -395,7 +395,10 @@ class HostApp:
             safe = self.controller.safe_targets() / 1e3
         try:
             if stop.reason is not None and self.phase == "run" and (self.sup.lost & self.sup.required).any():
-                self._balanced_stop()
+                if self.sup.bus_fault():
+                    self.log_event(f"{self.sup.bus_fault_cause()}: e-stop at once, no balanced stop")
+                else:
+                    self._balanced_stop()
             if stop.reason is not None:
                 io.estop(stop.reason, block=True)
                 self.log_event(f"HOST_ESTOP sent, reason {stop.reason.name}")
@@ -420,7 +423,10 @@ class HostApp:
         """Before the e-stop (which vents every node that hears it): hold each pair with a lost node at
         its last commands for ``node_vent_s`` while every other pair ramps down together, then ramp the
         held pairs down too (host.stop_sequence). The first frames go out in the cycle that decided the
-        stop, so the stop's reaction time is unchanged; the e-stop follows the ramp."""
+        stop, so the stop's reaction time is unchanged; the e-stop follows the ramp.
+
+        Liveness keeps being judged every cycle: should most nodes fall silent meanwhile (the bus, not
+        a node, failing), the stop ends at once and the e-stop goes out (``sup.bus_fault``)."""
         assert self.controller is not None
         ctl, sup, io, sc = self.controller, self.sup, self.io, self.cfg.supervision
         lost = sup.lost & sup.required
@@ -444,8 +450,13 @@ class HostApp:
             if t >= duration:
                 break
             cycle = self.sched.wait().cycle
-            io.poll()  # frames keep being traced; liveness stays as decided (the summary names the lost)
+            io.poll()  # frames keep being traced
+            sup.end_cycle(time.monotonic(), running=False, latch=True)
             self._drain_supervisor_events()
+            if sup.bus_fault():
+                self.stop_sequence["aborted_after_s"] = round(t, 4)
+                self.log_event(f"{sup.bus_fault_cause()}: balanced stop ended after {t:.3f} s, e-stop now")
+                break
 
     def _close(self) -> None:
         for closer in (self.state_log, self.recording, self.trace):

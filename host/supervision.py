@@ -30,6 +30,11 @@ class SupervisionConfig:
     # time, node_emulator/node_params.toml watchdog.safe_after_s); its antagonist is held as long.
     node_vent_s: float = 0.5
     stop_ramp_s: float = 0.3  # balanced ramp of a pair from its last command to the safe pressure
+    # More than this fraction of the configured nodes lost together is the bus failing (a babbling node,
+    # a cut or unterminated cable), not a node: the host e-stops at once instead of a balanced stop,
+    # because HOST_ESTOP (ID 0x000) is the one frame that still wins arbitration against a flood and
+    # every node it cannot reach vents on its own watchdog at the same time, so the pairs stay balanced.
+    bus_fault_fraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -126,8 +131,11 @@ class NodeSupervisor:
             self.state[k] = state
 
     # -- per cycle ---------------------------------------------------------------------------------
-    def end_cycle(self, t_s: float, running: bool = True) -> Verdict:
+    def end_cycle(self, t_s: float, running: bool = True, latch: bool = False) -> Verdict:
         """Close one host cycle (``t_s``: a monotonic time in s): mark silent nodes lost, decide.
+
+        ``latch``: a node once lost stays lost (no recovery), for a stop already under way: it is
+        committed to the nodes it was decided on, and the summary names them.
 
         Silent = no status in the last ``lost_after_cycles`` host cycles AND for that many periods. Both,
         because either alone blames the node for the host: a late host runs cycles back to back (no
@@ -143,7 +151,7 @@ class NodeSupervisor:
             & (self.status_frames > 0)
         )
         newly_lost = silent & ~self.lost & self.required
-        recovered = ~silent & self.lost
+        recovered = ~silent & self.lost & (not latch)
         for k in np.flatnonzero(newly_lost):
             self._event(int(k) + 1, "lost", f"no status for {self.cfg.lost_after_cycles} cycles")
         for k in np.flatnonzero(recovered):
@@ -158,6 +166,8 @@ class NodeSupervisor:
             | (self.state == NodeState.SAFE)
             | (self.e2e_errors >= self.cfg.max_e2e_errors)
         )
+        if self.bus_fault():
+            return Verdict(True, EstopReason.COMM_LOSS, self.bus_fault_cause())
         if bad.any() and self.cfg.policy == "go-safe":
             nodes = ", ".join(f"VALVE_{k + 1:02d}" for k in np.flatnonzero(bad))
             reason = EstopReason.COMM_LOSS if (self.lost & self.required).any() else EstopReason.SUPERVISION
@@ -171,6 +181,16 @@ class NodeSupervisor:
         return out
 
     # -- queries -----------------------------------------------------------------------------------
+    def bus_fault(self) -> bool:
+        """At least two and more than ``bus_fault_fraction`` of the configured nodes lost at the same time."""
+        n_lost = int((self.lost & self.required).sum())
+        return n_lost >= 2 and n_lost > self.cfg.bus_fault_fraction * int(self.required.sum())
+
+    def bus_fault_cause(self) -> str:
+        n_lost = int((self.lost & self.required).sum())
+        return (f"bus fault: {n_lost} of {int(self.required.sum())} configured nodes lost at once "
+                f"(more than {self.cfg.bus_fault_fraction:g} of them)")
+
     def operational(self) -> np.ndarray:
         return self.state == NodeState.OPERATIONAL
 

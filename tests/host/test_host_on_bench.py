@@ -9,6 +9,7 @@ import json
 import os
 import signal
 import sys
+import time
 
 import can
 import numpy as np
@@ -266,6 +267,34 @@ def test_unreachable_node_go_safe_keeps_its_pair_balanced(tmp_path) -> None:
     # then the held pair too; the e-stop (which vents every node that hears it) only after the ramp
     assert (p[-1] == 0.0).all()
     assert t_estop is not None and t_estop - t0 >= 0.5 + 0.3 - 1.5 / RATE
+    assert all(st == NodeState.SAFE for st in run.bench.bank.states)
+
+
+def test_most_nodes_silent_at_once_is_an_immediate_estop(tmp_path) -> None:
+    """14 of 24 nodes silent together (the bus, not a node): no balanced stop -- HOST_ESTOP, the frame
+    that wins arbitration against a babbling node, goes out in the cycle that found them lost."""
+
+    silenced_at: list[float] = []
+
+    def inject(app: HostApp) -> None:
+        if app.run_cycles == 40:
+            silenced_at.append(time.time())  # the virtual bus stamps frames with time.time()
+            for nn in range(1, 15):
+                run.bench.silence(nn)
+
+    with Run(tmp_path, on_cycle=inject) as run:
+        code = run.app.run()
+    s = run.summary()
+    assert code == 3 and s["estop_reason"] == "COMM_LOSS", s["stop_cause"]
+    ts, _p, cycles, t_estop = _targets_by_cycle(run)
+    if s["stop_sequence"] is None:  # all 14 found silent in the same cycle
+        assert s["stop_cause"].startswith("bus fault: 14 of 24")
+        assert any("e-stop at once" in e for e in s["events"])
+    else:  # the first few found lost a cycle before the rest: the balanced stop ends as soon as they are
+        assert s["stop_sequence"]["aborted_after_s"] < 0.1
+    assert t_estop is not None and t_estop - ts[cycles.index(cycles[-1])] < 0.1
+    # 3 silent cycles at 75 Hz = 40 ms; a 0.8 s balanced stop would show here
+    assert t_estop - silenced_at[0] < 0.3
     assert all(st == NodeState.SAFE for st in run.bench.bank.states)
 
 

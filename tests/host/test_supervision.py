@@ -193,3 +193,53 @@ def test_host_lateness_is_not_blamed_on_the_node() -> None:
     for k in range(2, 4):
         v = sup2.end_cycle((10 + k) * period)
     assert v is not None and v.safe_stop and sup2.lost.all()  # three real silent cycles: lost
+
+
+def _heard_by_all(cfg: SupervisionConfig) -> NodeSupervisor:
+    sup = NodeSupervisor(cfg, period_s=1.0 / 150.0)
+    for nn in range(1, 25):
+        sup.on_status(nn, 100e3, 0.0, int(NodeState.OPERATIONAL), False)
+    sup.end_cycle(0.0)
+    return sup
+
+
+def _silent_cycles(sup: NodeSupervisor, heard: range, n: int = 3, latch: bool = False):
+    v = None
+    for k in range(1, n + 1):
+        for nn in heard:
+            sup.on_status(nn, 100e3, 0.0, int(NodeState.OPERATIONAL), False)
+        v = sup.end_cycle(k / 150.0, latch=latch)
+    return v
+
+
+@pytest.mark.parametrize("policy", ["go-safe", "hold-others"])
+def test_most_nodes_lost_together_is_a_bus_fault(policy: str) -> None:
+    """13 of 24 silent at once: the bus failed, not a node -- a stop under either policy, named as such
+    (the host then e-stops at once instead of a balanced stop)."""
+    sup = _heard_by_all(SupervisionConfig(policy=policy))
+    v = _silent_cycles(sup, range(14, 25))  # nodes 1..13 silent
+    assert sup.bus_fault() and v.safe_stop and v.reason == EstopReason.COMM_LOSS
+    assert v.cause.startswith("bus fault: 13 of 24")
+
+
+def test_half_the_nodes_lost_is_not_yet_a_bus_fault() -> None:
+    sup = _heard_by_all(SupervisionConfig(policy="hold-others"))
+    v = _silent_cycles(sup, range(13, 25))  # 12 of 24: not more than half
+    assert sup.lost.sum() == 12 and not sup.bus_fault() and not v.safe_stop
+
+
+def test_one_of_two_configured_nodes_lost_is_a_node_fault() -> None:
+    """A one-pair bring-up losing one node: the pair's balanced stop applies, not the bus-fault e-stop."""
+    sup = _heard_by_all(SupervisionConfig(nodes=(1, 2), policy="go-safe"))
+    v = _silent_cycles(sup, range(2, 25))
+    assert sup.lost[0] and not sup.bus_fault() and v.safe_stop and "VALVE_01" in v.cause
+
+
+def test_latched_lost_node_does_not_recover() -> None:
+    sup = _heard_by_all(SupervisionConfig(policy="go-safe"))
+    _silent_cycles(sup, range(2, 25))
+    assert sup.lost[0]
+    _silent_cycles(sup, range(1, 25), n=2, latch=True)  # node 1 talks again during a stop
+    assert sup.lost[0]
+    _silent_cycles(sup, range(1, 25), n=1)
+    assert not sup.lost[0]
