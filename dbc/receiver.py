@@ -22,7 +22,11 @@ the number of rejected frames):
     - a skip is dropped *and resynchronises* the reference to the received counter, so one lost frame
       costs exactly one extra dropped frame instead of blocking the stream until the counter wraps;
     - frames failing the CRC never touch the reference (their counter cannot be trusted); frames
-      that pass the CRC but are out of range do advance it (the sender did count them).
+      that pass the CRC but are out of range do advance it (the sender did count them);
+    - a node's boot-up heartbeat (``NODE_HEARTBEAT_nn`` with state BOOT and alive counter 0, sent
+      once at power-on as CANopen does) is the first frame of a node whose RAM, and with it every
+      alive counter it keeps, just restarted: it is accepted and resets the references of all of that
+      node's messages, instead of counting as a skip (counted under :attr:`Receiver.restarts`).
 ``out_of_range``
     a decoded value outside the signal's [min, max] or, for enumerations, not in its value table.
 
@@ -42,7 +46,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import can
 
 from dbc import e2e
-from dbc.names import split_name
+from dbc.names import NodeState, split_name
 
 if TYPE_CHECKING:
     from dbc.protocol import Protocol
@@ -130,6 +134,13 @@ class FrameChecker:
 
     def __init__(self, proto: Protocol) -> None:
         self.table: dict[int, _Entry] = {m.frame_id: _Entry(proto, m.name) for m in proto.messages}
+        by_node: dict[int, list[int]] = {}
+        for e in self.table.values():
+            if e.node is not None:
+                by_node.setdefault(e.node, []).append(e.frame_id)
+        # boot-up heartbeat frame ID -> the IDs of every message of that node (their counters restart)
+        self.bootup_siblings: dict[int, tuple[int, ...]] = {
+            e.frame_id: tuple(by_node[e.node]) for e in self.table.values() if e.kind == "NODE_HEARTBEAT"}
 
     def check(self, msg: can.Message) -> FrameCheck:
         """Frame type, ID, DLC, CRC, decode and range check of one frame (no receiver state touched).
@@ -181,6 +192,8 @@ class Receiver:
         self.proto = proto
         self.max_delta = max_delta
         self._check = proto.frame_checker.check
+        self._bootup = proto.frame_checker.bootup_siblings
+        self.restarts = 0  # boot-up heartbeats that reset a node's counter references
         if accept is None:
             self._accept: frozenset[int] | None = None
         else:
@@ -219,6 +232,10 @@ class Receiver:
         else:
             self._last.pop(self.proto.message(name).frame_id, None)
 
+    def _is_bootup(self, fid: int, chk: FrameCheck) -> bool:
+        return (chk.alive == 0 and fid in self._bootup and chk.frame is not None
+                and chk.frame.signals["state"] == NodeState.BOOT)
+
     def _reject(self, name: str, reason: str) -> None:
         key = (name, reason)
         self._rejected[key] = self._rejected.get(key, 0) + 1
@@ -250,10 +267,15 @@ class Receiver:
         self._last[fid] = alive
         if last is not None:
             delta = (alive - last) % e2e.ALIVE_MODULO
-            if delta == 0:
+            if (delta == 0 or delta > self.max_delta) and self._is_bootup(fid, chk):
+                for sibling in self._bootup[fid]:
+                    self._last.pop(sibling, None)
+                self._last[fid] = alive
+                self.restarts += 1
+            elif delta == 0:
                 self._reject(chk.name, "counter_repeat")
                 return None
-            if delta > self.max_delta:
+            elif delta > self.max_delta:
                 self._reject(chk.name, "counter_skip")
                 return None
         if not chk.in_range:

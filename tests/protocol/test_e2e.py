@@ -137,6 +137,27 @@ def test_forget_accepts_a_restarted_sender(proto) -> None:
     assert rx.receive(proto.sender("NODE_STATUS_08").encode(STATUS)) is not None  # counter 0 again
 
 
+def test_boot_up_heartbeat_resynchronises_a_rebooted_node(proto) -> None:
+    """A rebooted node's counters all restart at 0; its boot-up heartbeat (state BOOT, alive 0) is
+    accepted and resets the references of every message of that node -- not of any other node."""
+    rx = proto.receiver()
+    hb, st3, other = (proto.sender(n) for n in ("NODE_HEARTBEAT_03", "NODE_STATUS_03", "NODE_STATUS_04"))
+    for _ in range(5):
+        assert rx.receive(hb.encode({"state": 2, "fault_flags": 0})) is not None
+        assert rx.receive(st3.encode(STATUS)) is not None
+        assert rx.receive(other.encode(STATUS)) is not None
+    hb, st3 = proto.sender("NODE_HEARTBEAT_03"), proto.sender("NODE_STATUS_03")  # power back: fresh counters
+    boot = rx.receive(hb.encode({"state": 0, "fault_flags": 0}))
+    assert boot is not None and boot.signals["state"] == 0
+    assert rx.receive(st3.encode(STATUS)) is not None  # status counter 0 again: the new reference
+    assert rx.receive(proto.sender("NODE_STATUS_04").encode(STATUS)) is None  # node 4 did not reboot
+    assert rx.restarts == 1 and rx.rejected_by_reason()["counter_skip"] == 1
+    # only the boot-up frame itself: BOOT with a non-zero counter, or state 2 at 0, is still a skip
+    for raw in ({"alive": 7, "state": 0}, {"alive": 0, "state": 2}):
+        assert rx.receive(_raw(proto, "NODE_HEARTBEAT_03", raw)) is None
+    assert rx.restarts == 1 and rx.rejected_by_reason()["counter_skip"] == 3
+
+
 def test_acceptance_filter_counts_filtered_not_rejected(proto) -> None:
     rx = proto.receiver(accept=["HOST_SYNC", 0x100])
     assert rx.receive(proto.sender("NODE_STATUS_01").encode(STATUS)) is None
