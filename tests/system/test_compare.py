@@ -44,7 +44,9 @@ def test_a_hil_metrics_file_compares_with_a_demo_summary(tmp_path: Path,
     (hil / "metrics.json").write_text(json.dumps({
         "host_rc": 3, "bench_rc": 0, "host_metrics": {"tip_rmse_mm": 30.0, "control_cycles": 300},
         "host_timing": {"deadline_misses": 0}, "host_can": {"frames_rx": 50}, "bus_load": 0.40,
-        "latency": {}, "bench_pacing": {"max_lag_ms": 4.0}, "faults": {}}))
+        "latency": {"NODE_STATUS_01": {"p99_ms": 0.6}}, "bench_pacing": {"max_lag_ms": 4.0},
+        "faults": {"node_dropout": {"frames_dropped": 120}}, "scenario": "hil: node dropout",
+        "detect_node_07_ms": 41.5, "stop_cause": "policy go-safe: node(s) VALVE_07 lost"}))
     assert main(["compare", str(a), str(hil), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["metrics"]
     assert rows["result.exit_code"] == {"a": 0, "b": 3, "diff": 3, "rel": None}
@@ -52,6 +54,11 @@ def test_a_hil_metrics_file_compares_with_a_demo_summary(tmp_path: Path,
     assert rows["system.bus_load"]["diff"] == pytest.approx(-0.06)
     assert rows["system.loop_rate_hz"]["b"] is None  # on one side only
     assert rows["system.bench_pacing.max_lag_ms"]["a"] is None
+    # the test's own figures (detection time, fault counts, latencies) compare too
+    assert rows["scenario.detect_node_07_ms"]["b"] == 41.5
+    assert rows["scenario.faults.node_dropout.frames_dropped"]["b"] == 120
+    assert rows["system.latency.NODE_STATUS_01.p99_ms"]["b"] == 0.6
+    assert not any(k.startswith("scenario.host_") or k == "scenario.stop_cause" for k in rows)
     # the table names both files and every metric once
     assert main(["compare", str(a), str(hil)]) == 0
     out = capsys.readouterr().out
