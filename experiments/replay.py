@@ -273,6 +273,16 @@ def joint_rmse(q_rec: np.ndarray, q_sim: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(d * d, axis=0))
 
 
+def skeleton_points(arm: ArmModel, q: np.ndarray) -> np.ndarray:
+    """(m, 8, 3): the 7 link-frame origins and the tip of each posture in ``q`` (m, 12); NaN rows stay NaN."""
+    out = np.full((q.shape[0], 8, 3), np.nan)
+    for i in np.flatnonzero(np.isfinite(q).all(axis=1)):
+        pose = arm.pose(q[i])
+        out[i, :7] = pose.link_frames[:, :3, 3]
+        out[i, 7] = pose.tip
+    return out
+
+
 def run_replay(arm: ArmModel, trace: str | Path, state: str | Path | None = None, source: str = "regulators",
                progress: Progress | None = None) -> ReplayResult:
     trace_path, state_path = resolve_inputs(trace, state)

@@ -5,6 +5,8 @@ recorded joint angles in ``state.csv`` beside it or named by ``--state``. The ho
 trace drive the plant (``--source regulators``: the 24 node firmwares; ``ideal``: ideal pressure
 sources); the simulated joint angles are compared with the recorded ones at every recorded control
 cycle. Maths and matching in ``experiments.replay``; ``--plot DIR`` writes ``replay.png`` (12 subplots).
+Every replay writes a run folder (``--out``, default ``runs/replay-<UTC time>``) with ``replay.rrd``
+(rerun: recorded and simulated arm, tip paths, joint curves) and ``replay.json`` (the JSON output).
 """
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from experiments.replay import SOURCES, ReplayResult, run_replay
+from experiments.replay import SOURCES, ReplayResult, run_replay, skeleton_points
+from experiments.replay_recording import write_replay_recording
 from host.errors import UmarmError
+from host.logging import RunFolder, write_summary
 from host.model import load_arm
 
 
@@ -31,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="node regulators (default) or ideal pressure sources")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--plot", metavar="DIR", help="write replay.png here")
+    parser.add_argument("--out", metavar="DIR",
+                        help="run folder for replay.rrd and replay.json (default runs/replay-<UTC time>)")
 
 
 def _progress(done: float, total: float) -> None:
@@ -43,6 +49,9 @@ def run(args: argparse.Namespace) -> int:
     res = run_replay(arm, args.trace, args.state, args.source, _progress)
     if sys.stderr.isatty():
         print(file=sys.stderr)
+    folder = RunFolder.create(args.out, command="replay").root
+    rrd = write_replay_recording(folder / "replay.rrd", res, skeleton_points(arm, res.q_recorded),
+                                 skeleton_points(arm, res.q_simulated))
     ok = np.isfinite(res.t)
     out: dict[str, Any] = {
         "trace": str(args.trace),
@@ -57,9 +66,12 @@ def run(args: argparse.Namespace) -> int:
         "joint_rmse_mean_rad": float(np.mean(res.joint_rmse_rad)),
         "joint_rmse_max_rad": float(np.max(res.joint_rmse_rad)),
         "joint_range_rad": [float(v) for v in np.ptp(res.q_recorded[ok], axis=0)],
+        "run_dir": str(folder),
+        "rrd": str(rrd),
     }
     if args.plot:
         out["plot"] = str(_plot(Path(args.plot), res))
+    write_summary(folder / "replay.json", out)
     if args.json:
         print(json.dumps(out))
         return 0
@@ -69,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     for k in range(12):
         lines.append(f"{f'q{k}':>6s} {out['joint_rmse_rad'][k]:>11.4f} {out['joint_range_rad'][k]:>21.3f}")
     lines.append(f"mean RMSE {out['joint_rmse_mean_rad']:.4f} rad, max {out['joint_rmse_max_rad']:.4f} rad")
+    lines.append(f"run folder {folder}: replay.rrd (rerun), replay.json")
     if "plot" in out:
         lines.append(f"wrote {out['plot']}")
     print("\n".join(lines))

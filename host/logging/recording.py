@@ -84,3 +84,4 @@ class Recording:
         if not self._closed:
             self._closed = True
             self.rec.flush()
+            self.rec.disconnect()  # writes the file's footer: a complete .rrd, not a legacy stream

@@ -70,11 +70,22 @@ def test_trace_is_decoded_through_the_dbc(bench_run) -> None:
     assert rec.rejected == {}
 
 
-def test_cli_json_and_plot(bench_run, tmp_path, capsys) -> None:
-    assert main(["replay", str(bench_run), "--json", "--plot", str(tmp_path)]) == 0
+def test_cli_json_plot_and_recording(bench_run, tmp_path, capsys) -> None:
+    import rerun as rr
+
+    out_dir = tmp_path / "replay-run"
+    assert main(["replay", str(bench_run), "--json", "--plot", str(tmp_path), "--out", str(out_dir)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out["joint_rmse_rad"]) == 12 and out["source"] == "regulators"
     assert (tmp_path / "replay.png").stat().st_size > 10_000
+    assert json.loads((out_dir / "replay.json").read_text())["joint_rmse_rad"] == out["joint_rmse_rad"]
+    # the recording holds both arms and every joint curve at every matched cycle (read back with rerun)
+    rows: dict[str, int] = {}
+    for chunk in rr.chunk.RrdReader(out["rrd"]).stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    assert rows["/joints/q00/recorded"] == rows["/joints/q11/simulated"] == out["samples"]
+    assert rows["/arm/recorded"] == rows["/arm/simulated"] >= out["samples"] // 5
+    assert {"/arm/path/recorded", "/arm/tip/simulated", "/error/tip_distance_mm"} <= set(rows)
 
 
 def test_state_from_another_run_is_refused(bench_run, tmp_path) -> None:
