@@ -30,9 +30,10 @@ def pair_mask(muscles: np.ndarray) -> np.ndarray:
 
 
 def ramp_scale(t_s: float | np.ndarray, start_s: float | np.ndarray, ramp_s: float) -> np.ndarray:
-    """1 until ``start_s``, then linearly to 0 over ``ramp_s`` (a step when ``ramp_s`` is 0)."""
+    """1 until ``start_s``, then linearly to 0 over ``ramp_s`` (a step when ``ramp_s`` is 0, or below a
+    nanosecond, where t / ramp_s would overflow)."""
     t = np.asarray(t_s, float) - np.asarray(start_s, float)
-    if ramp_s <= 0.0:
+    if ramp_s <= 1e-9:
         return np.where(t < 0.0, 1.0, 0.0)
     return np.clip(1.0 - t / ramp_s, 0.0, 1.0)
 

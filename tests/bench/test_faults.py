@@ -111,8 +111,13 @@ def test_reboot_returns_in_boot_then_pre_operational(make_bench) -> None:
     beats = [tx.msg for tx in h.bench.transmissions if tx.name == "NODE_HEARTBEAT_08" and tx.start >= 0.6]
     first = h.proto.message("NODE_HEARTBEAT_08").decode(bytes(beats[0].data), decode_choices=False)
     assert (first["state"], first["alive"]) == (NodeState.BOOT, 0)  # boot-up heartbeat, fresh counter
-    # The host's receiver sees the restarted counter as a skip, drops the boot-up frame, resyncs.
-    assert h.rx.rejected_by_message("NODE_HEARTBEAT_08") == {"counter_skip": 1}
+    # The host's receiver takes the boot-up frame as the node's restart: accepted, counters resynchronised,
+    # nothing of node 8 rejected before or after it.
+    assert h.rx.restarts == 1
+    assert not h.rx.rejected_by_message("NODE_HEARTBEAT_08")
+    assert not h.rx.rejected_by_message("NODE_STATUS_08")
+    boot = next(f for t, f in h.received if f.name == "NODE_HEARTBEAT_08" and t > 0.6)
+    assert boot.signals["state"] == NodeState.BOOT
     assert h.bench.bank.node(8).state == NodeState.PRE_OPERATIONAL
     assert not [f for t, f in h.received if f.node == 8 and 0.405 < t < 0.6]
 
