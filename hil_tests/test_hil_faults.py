@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from dbc.names import EmcyErrorCode
 from hil_tests import checks, traces
 from hil_tests.harness import HilRun, run_hil
 from hil_tests.netns import PrivateNetwork
@@ -311,6 +312,17 @@ def test_node_reboot_hold_others_restarts(private_net: PrivateNetwork, hil_run_d
 
 
 # -- babbling node -----------------------------------------------------------------------------------------
+def flood_start(frames: list) -> float:
+    """When the flood began: the first EMCY_02 with error_code NO_ERROR. The firmware sends an EMCY only
+    for a fault that appeared (never NO_ERROR); the babbler repeats a frame with every signal at its
+    minimum. Node 2 may send a genuine EMCY before the flood (seen once: the host stalled 125 ms and every
+    node reported WATCHDOG_HOLD 80 ms before it), which is no evidence of babbling."""
+    for f in frames:
+        if f.signals is not None and int(f.signals["error_code"]) == EmcyErrorCode.NO_ERROR:
+            return f.t
+    raise AssertionError("no EMCY_02 with error_code NO_ERROR: the flood never reached the host")
+
+
 def test_babbling_node(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
     run = fault_run(private_net, hil_run_dir, "babbling", linger_s=1.0)
     t_stop = checks.check_safe_stop(run)
@@ -341,7 +353,9 @@ def test_babbling_node(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
     assert run.node_row(2)["counter_errors"] >= gaps, f"uncounted flood loss; {run.describe()}"
     assert babbled > 100 and len(flood) > 100, run.describe()
     assert run.node_row(2)["counter_errors"] >= gaps, run.describe()  # the host's own count
-    cycles = checks.detection_cycles(run, flood[0], checks.stop_decided_time(run), "babbling")
+    start = flood_start(host_flood)
+    run.extra["genuine_emcy_02_before_flood"] = flood.index(start)
+    cycles = checks.detection_cycles(run, start, checks.stop_decided_time(run), "babbling")
     assert cycles <= DETECT_CYCLES, run.describe()
     # HOST_ESTOP (0x000) and NMT (0x001) win arbitration over the flood: the nodes got them.
     got = {f.name for f in run.bench_frames() if f.rx and f.name in ("HOST_ESTOP", "HOST_NMT")}
