@@ -357,6 +357,9 @@ def test_babbling_node(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
     run.extra["genuine_emcy_02_before_flood"] = flood.index(start)
     cycles = checks.detection_cycles(run, start, checks.stop_decided_time(run), "babbling")
     assert cycles <= DETECT_CYCLES, run.describe()
+    # the whole bus silent: a bus fault, so the e-stop itself goes out at once (no 0.8 s balanced stop)
+    assert run.host_summary["stop_cause"].startswith("bus fault"), run.describe()
+    assert (checks.estop_time(run) - start) / run.cycle_s <= DETECT_CYCLES + 1, run.describe()
     # HOST_ESTOP (0x000) and NMT (0x001) win arbitration over the flood: the nodes got them.
     got = {f.name for f in run.bench_frames() if f.rx and f.name in ("HOST_ESTOP", "HOST_NMT")}
     assert got == {"HOST_ESTOP", "HOST_NMT"}, run.describe()
