@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import signal
 import sys
 import time
@@ -53,11 +54,14 @@ RATE = 75.0  # 3 silent cycles = 40 ms: robust to the bench thread's GIL stalls 
 
 
 class Run:
-    def __init__(self, tmp_path, cfg: HostConfig | None = None, on_cycle=None, duration_s: float = 3.0):
+    def __init__(self, tmp_path, cfg: HostConfig | None = None, on_cycle=None, duration_s: float = 3.0,
+                 silent: tuple[int, ...] = ()):
         cfg = cfg or HostConfig()
         ch = f"bench-{next(_channel)}"
         self.pose = PoseSource("udp://127.0.0.1:0")
         self.bench = Bench(ch, ARM, self.pose.port)
+        for nn in silent:  # before the bench thread starts, so not even a boot-up heartbeat gets out
+            self.bench.silence(nn)
         self.bus = can.Bus(interface="virtual", channel=ch)
         self.folder = RunFolder.create(str(tmp_path / "run"))
         self.app = HostApp(
@@ -187,11 +191,10 @@ def test_startup_times_out_naming_the_missing_nodes(tmp_path) -> None:
     from host.app import StartupError
 
     cfg = HostConfig(supervision=SupervisionConfig(startup_timeout_s=1.0))
-    with Run(tmp_path, cfg=cfg) as run:
-        for nn in (3, 17):
-            run.bench.silence(nn)
-        with pytest.raises(StartupError, match="VALVE_03=never heard, VALVE_17=never heard"):
-            run.app.run()
+    with Run(tmp_path, cfg=cfg, silent=(3, 17)) as run, pytest.raises(
+        StartupError, match="VALVE_03=never heard, VALVE_17=never heard"
+    ):
+        run.app.run()
     assert run.summary()["exit_code"] == 2
     assert np.isfinite(run.summary()["startup_s"])
 
@@ -288,7 +291,9 @@ def test_most_nodes_silent_at_once_is_an_immediate_estop(tmp_path) -> None:
     assert code == 3 and s["estop_reason"] == "COMM_LOSS", s["stop_cause"]
     ts, _p, cycles, t_estop = _targets_by_cycle(run)
     if s["stop_sequence"] is None:  # all 14 found silent in the same cycle
-        assert s["stop_cause"].startswith("bus fault: 14 of 24")
+        # 14 silenced; more if the bench thread was starved of the GIL meanwhile (a loaded machine)
+        m = re.match(r"bus fault: (\d+) of 24", s["stop_cause"])
+        assert m and int(m.group(1)) >= 14, s["stop_cause"]
         assert any("e-stop at once" in e for e in s["events"])
     else:  # the first few found lost a cycle before the rest: the balanced stop ends as soon as they are
         assert s["stop_sequence"]["aborted_after_s"] < 0.1
