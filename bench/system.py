@@ -420,32 +420,6 @@ def system_figures(cycle_times: list[float], bench_report: dict[str, Any]) -> di
     }
 
 
-def figure8_task(cycles: float | None = None, period_s: float | None = None,
-                 source: str | Path = "figure8") -> Task:
-    """The shipped figure-8 task with its loop count and period overridden (None keeps the file's).
-
-    The compliance profile keeps switching every half-loop: ``switch_every_s`` follows the period.
-    Validation (speed limit, positive numbers) is the task parser's, so a bad override fails the same
-    way a bad file does, naming the field.
-    """
-    from host.fields import read_toml
-    from host.tasks.spec import parse_task, resolve_task_path
-
-    path = resolve_task_path(str(source))
-    table = read_toml(path, "task")
-    traj = table.setdefault("trajectory", {})
-    if cycles is not None:
-        traj["cycles"] = cycles
-    if period_s is not None:
-        traj["period_s"] = period_s
-        comp = table.get("compliance")
-        if isinstance(comp, dict) and "switch_every_s" in comp:
-            comp["switch_every_s"] = period_s / 2.0
-    overridden = [f"{k}={v:g}" for k, v in (("cycles", cycles), ("period_s", period_s)) if v is not None]
-    label = f"{path} ({', '.join(overridden)})" if overridden else str(path)
-    return parse_task(table, label)
-
-
 @contextlib.contextmanager
 def raised_priority(nice: int = -10) -> Iterator[int | None]:
     """Run the block at nice value ``nice`` (as docs/deploy.md's service runs the host), then restore.

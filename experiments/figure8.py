@@ -41,24 +41,24 @@ LOST_AFTER_CYCLES = 30
 Progress = Callable[[str, float, float], None]  # (method, task seconds done, task seconds in all)
 
 
-def figure8_task(cycles: float = 3.0, period_s: float | None = None, settle_s: float | None = None,
-                 lead_in_s: float | None = None, source: str = "figure8") -> Task:
-    """The shipped figure-8 task with its cycle count / period changed; the switching stays at every
-    half-loop from the first full loop on (``start_s`` = settle + lead-in, ``switch_every_s`` = period/2)."""
-    path = resolve_task_path(source)
+def figure8_task(cycles: float | None = None, period_s: float | None = None, settle_s: float | None = None,
+                 lead_in_s: float | None = None, source: str | Path = "figure8") -> Task:
+    """The shipped figure-8 task (``umarm demo``, ``umarm figure8``, the benchmarks) with its loop
+    count, period, settle or lead-in overridden (None keeps the file's). The switching stays at every
+    half-loop from the first full loop on (``start_s`` = settle + lead-in, ``switch_every_s`` =
+    period/2). Validation is the task parser's, so a bad override fails the way a bad file does,
+    naming the field."""
+    path = resolve_task_path(str(source))
     table = copy.deepcopy(read_toml(path, "task"))
     traj = table.setdefault("trajectory", {})
     comp = table.setdefault("compliance", {})
-    traj["cycles"] = cycles
-    if period_s is not None:
-        traj["period_s"] = period_s
-    if settle_s is not None:
-        traj["settle_s"] = settle_s
-    if lead_in_s is not None:
-        traj["lead_in_s"] = lead_in_s
+    overrides = {"cycles": cycles, "period_s": period_s, "settle_s": settle_s, "lead_in_s": lead_in_s}
+    traj.update({k: v for k, v in overrides.items() if v is not None})
     comp["start_s"] = float(traj.get("settle_s", 0.0)) + float(traj.get("lead_in_s", 0.0))
-    comp["switch_every_s"] = float(traj["period_s"]) / 2.0
-    return parse_task(table, str(path))
+    if "period_s" in traj:
+        comp["switch_every_s"] = float(traj["period_s"]) / 2.0
+    changed = [f"{k}={v:g}" for k, v in overrides.items() if v is not None]
+    return parse_task(table, f"{path} ({', '.join(changed)})" if changed else str(path))
 
 
 def tracking_start_s(task: Task) -> float:

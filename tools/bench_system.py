@@ -21,7 +21,8 @@ from dataclasses import replace
 
 
 def main() -> int:
-    from bench.system import figure8_task, raised_priority, run_system
+    from bench.system import raised_priority, run_system
+    from experiments.figure8 import figure8_task
     from host.config import HostConfig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -78,16 +78,30 @@ class ProgressBar:
             self.stream.flush()
 
 
-def demo_summary(run: Any) -> dict[str, Any]:
-    """The demo's figures (exactly ``DEMO_KEYS``) from a ``bench.system.SystemRun``."""
+def demo_summary(run: Any, tracking_from_s: float) -> dict[str, Any]:
+    """The demo's figures (exactly ``DEMO_KEYS``) from a ``bench.system.SystemRun``.
+
+    Tip RMSE, compliance error and energy are taken over the tracking phase (t >= ``tracking_from_s``,
+    the first full loop on, when the profile switching starts), as ``umarm figure8`` and the paper do:
+    the settle and lead-in before it are not the benchmark. A run that stopped before the tracking
+    phase began falls back on the host's whole-run figures."""
+    from experiments.figure8 import figures, read_series
+    from host.errors import UmarmError
+
     m, timing, system = run.summary["metrics"], run.summary["timing"], run.summary["system"]
+    whole = {"position_rmse_mm": m["tip_rmse_mm"], "compliance_error": m["compliance_error_mean"],
+             "energy_J_mean": m["system_energy_mean_j"]}
+    try:
+        fig = figures(read_series(run.state_log), tracking_from_s)
+    except UmarmError:
+        fig = whole
     return {
         "run_dir": str(run.run_dir),
         "trace": str(run.trace),
         "rrd": None if run.rrd is None else str(run.rrd),
-        "position_rmse_mm": m["tip_rmse_mm"],
-        "compliance_error": m["compliance_error_mean"],
-        "energy_J_mean": m["system_energy_mean_j"],
+        "position_rmse_mm": fig["position_rmse_mm"],
+        "compliance_error": fig["compliance_error"],
+        "energy_J_mean": fig["energy_J_mean"],
         "loop_rate_hz": system["loop_rate_hz"],
         "deadline_misses": timing["deadline_misses"],
         "bus_load": system["bus_load"],
@@ -163,7 +177,8 @@ def _save(fig: Any, path: Path) -> Path:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from bench.system import WHOLE_SYSTEM_PROCESSES, figure8_task, raised_priority, run_system
+    from bench.system import WHOLE_SYSTEM_PROCESSES, raised_priority, run_system
+    from experiments.figure8 import figure8_task, tracking_start_s
     from host.config import HostConfig
     from host.errors import UmarmError
     from host.logging.run_folder import RunFolder
@@ -187,11 +202,12 @@ def run(args: argparse.Namespace) -> int:
                                 processes=args.processes or WHOLE_SYSTEM_PROCESSES)
     finally:
         bar.close()
-    summary = demo_summary(result)
+    t_from = tracking_start_s(task)
+    summary = demo_summary(result, t_from)
     plots = write_plots(result.state_log, result.run_dir)
     full = dict(result.summary)
     full["demo"] = {**summary, "plots": [str(p) for p in plots], "cycles": args.cycles,
-                    "period_s": task.trajectory.period_s,
+                    "period_s": task.trajectory.period_s, "figures_from_s": t_from,
                     "supervision_lost_after_cycles": DEMO_LOST_AFTER_CYCLES, "nice": nice}
     (result.run_dir / "summary.json").write_text(json.dumps(full, indent=2), encoding="utf-8")
     if args.json:
@@ -200,6 +216,7 @@ def run(args: argparse.Namespace) -> int:
         def fmt(v: Any, spec: str) -> str:
             return "n/a" if v is None else format(v, spec)
 
+        print(f"figures over t >= {t_from:g} s (the first full loop on, as umarm figure8 and the paper)")
         print(f"tip RMSE            {fmt(summary['position_rmse_mm'], '.1f')} mm   "
               "(paper, iterative: 70.5 mm)")
         print(f"compliance error    {fmt(summary['compliance_error'], '.3f')}      (paper: 0.064)")

@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from bench.runner import EmulatedArm
-from bench.system import figure8_task, run_system
+from bench.system import run_system
 from dbc.names import FaultFlag, NodeState
 from dbc.protocol import load_protocol
+from experiments.figure8 import figure8_task
 from host.errors import ConfigError
 from host.model import load_arm
 from host.model.morphology_file import ARMS_DIR

@@ -58,6 +58,15 @@ def test_json_has_exactly_the_documented_keys_with_sane_values(demo) -> None:
     # measured on the modelled wire: SYNC + 5 targets + 24 status per cycle is 46 % at full rate
     assert 0.05 < js["bus_load"] < 0.55
     assert summary["demo"]["position_rmse_mm"] == js["position_rmse_mm"]
+    # the figures cover the tracking phase (from the first full loop, 5 s in the shipped task), as
+    # umarm figure8 and the paper's do -- not the settle and lead-in before it
+    assert summary["demo"]["figures_from_s"] == 5.0
+    if code == 0:
+        import csv
+
+        with (out / "state.csv").open(newline="") as fh:
+            err = [float(r["tip_err_mm"]) for r in csv.DictReader(fh) if float(r["t_s"]) >= 5.0]
+        assert js["position_rmse_mm"] == pytest.approx(math.sqrt(sum(e * e for e in err) / len(err)))
     assert summary["metrics"]["control_cycles"] > 100
 
 
@@ -98,7 +107,7 @@ def test_bad_arguments_are_one_line_errors_with_exit_2(capsys: pytest.CaptureFix
 
 
 def test_period_override_keeps_the_switch_every_half_loop() -> None:
-    from bench.system import figure8_task
+    from experiments.figure8 import figure8_task
 
     task = figure8_task(cycles=2, period_s=8.0)
     assert task.trajectory.period_s == 8.0 and task.trajectory.cycles == 2
