@@ -30,7 +30,8 @@ def bench_run(tmp_path_factory):
     base = HostConfig()
     cfg = replace(base, logging=LoggingConfig(trace_format="blf", rrd=False),
                   supervision=replace(base.supervision, lost_after_cycles=30))
-    res = run_system(ARM, TASK, out_dir=tmp_path_factory.mktemp("bench") / "run", host_config=cfg)
+    res = run_system(ARM, TASK, out_dir=tmp_path_factory.mktemp("bench") / "run", host_config=cfg,
+                     processes=2)
     assert res.exit_code == 0
     return res.run_dir
 
@@ -41,10 +42,12 @@ def test_bench_run_replayed_into_the_bench_reproduces_its_joint_angles(bench_run
     assert ok.mean() > 0.99  # every control cycle found its HOST_SYNC in the trace
     moving = np.std(res.q_recorded[ok], axis=0)
     assert moving.max() > 0.02  # the run really moved the arm, so the check below means something
-    # The recorded angles carry the mocap's 2 mrad noise and the recording run's wall-clock timing
-    # (bench in its own process, paced to the wall clock), which a lock-step replay cannot repeat:
-    # observed 0.003-0.014 rad per joint over repeated runs, so 0.02 rad (about 1 degree) is the bound.
-    assert np.all(res.joint_rmse_rad < 0.02)
+    # The recorded angles carry the mocap's 2 mrad noise and the recording run's wall-clock timing, which
+    # a lock-step replay cannot repeat. The recording run has the bench in its own process (as umarm demo
+    # and figure8): max 0.0026-0.0029 rad per joint over 8 runs, 3 of them with a core kept busy. With
+    # the bench in a thread of the host's process the GIL stalls it, the nodes report watchdog holds and
+    # E2E errors, they no longer got the traced commands as traced, and 0.003-0.021 rad was seen.
+    assert np.all(res.joint_rmse_rad < 0.01)
     assert np.all(res.joint_rmse_rad < 0.5 * np.maximum(moving, 0.01))
     # a time-shifted comparison is much worse: the match is in time, not just in the mean posture
     shift = 60  # 0.4 s at 150 Hz
