@@ -67,7 +67,6 @@ class NodeBank:
         self.discarded = np.zeros(self.n, dtype=np.int64)  # frames a silent node queued, never sent
         self._silent = np.zeros(self.n, dtype=bool)
         self._any_silent = False
-        self.frames_in = 0
         self._local: list[float] = []
         self._local_at = float("nan")
         self.unrouted = 0  # frames no node's acceptance filter passes (extended IDs, foreign IDs)
@@ -75,7 +74,6 @@ class NodeBank:
     # -- bus side ------------------------------------------------------------------------------------
     def receive(self, msg: can.Message) -> None:
         """Deliver one received frame, at the bank's current time, to the nodes that accept its ID."""
-        self.frames_in += 1
         if msg.is_error_frame:
             targets = self.nodes  # an error frame is seen by every controller on the bus
         elif msg.is_extended_id:

@@ -28,16 +28,22 @@ from dbc.names import (
     ESTOP,
     NMT,
     SYNC,
-    TARGET_SIGNALS,
-    TARGETS_PER_FRAME,
     EmcyErrorCode,
     FaultFlag,
     NmtCommand,
     NodeState,
     emcy_name,
     heartbeat_name,
+    muscle_slot,
     status_name,
-    targets_name,
+)
+from node_emulator.fault_bits import (
+    E2E_ERRORS,
+    LATCHED,
+    SUPPLY_LOW,
+    TARGET_CLAMPED,
+    WATCHDOG_HOLD,
+    WATCHDOG_SAFE,
 )
 from node_emulator.regulator import CLOSED, REGULATE, VENT
 
@@ -47,17 +53,6 @@ if TYPE_CHECKING:
     from node_emulator.config import NodeConfig
     from node_emulator.hardware import NodeHardware
 
-# Fault bits as plain ints: IntFlag arithmetic costs microseconds on the per-frame path.
-OVERPRESSURE = int(FaultFlag.OVERPRESSURE)
-SENSOR_FAULT = int(FaultFlag.SENSOR_FAULT)
-WATCHDOG_HOLD = int(FaultFlag.WATCHDOG_HOLD)
-WATCHDOG_SAFE = int(FaultFlag.WATCHDOG_SAFE)
-VALVE_FAULT = int(FaultFlag.VALVE_FAULT)
-SUPPLY_LOW = int(FaultFlag.SUPPLY_LOW)
-E2E_ERRORS = int(FaultFlag.E2E_ERRORS)
-TARGET_CLAMPED = int(FaultFlag.TARGET_CLAMPED)
-# Faults that latch and put the node in FAULT until an NMT RESET.
-LATCHED = OVERPRESSURE | SENSOR_FAULT | VALVE_FAULT
 # Hardware faults that clear by themselves when the monitor no longer sees them.
 SELF_CLEARING_HW = SUPPLY_LOW
 HW_BITS = LATCHED | SELF_CLEARING_HW
@@ -78,9 +73,7 @@ class NodeFirmware:
         self.cfg = cfg
         self.hw = hw
         self.outbox = outbox
-        k, slot = divmod(self.i, TARGETS_PER_FRAME)
-        self.targets_message = targets_name(k + 1)
-        self.target_signal = TARGET_SIGNALS[slot]
+        self.targets_message, self.target_signal = muscle_slot(self.i)
         self._proto = proto
         # The config is frozen: the per-frame path reads these plain attributes, not attribute chains.
         # This node's clamp: its muscle's limits from the arm description, else the [limits] defaults.
@@ -93,10 +86,10 @@ class NodeFirmware:
         self._new_comms()
         pressure = proto.message(status_name(nn)).get_signal_by_name("pressure")
         self._status_max_kpa = float(pressure.maximum) if pressure.maximum is not None else 511.5
-        self.emcy_inhibit_s = _emcy_inhibit_s(proto, emcy_name(nn))
-        self.high_flow = cfg.is_high_flow(nn)
+        # the EMCY inhibit time the bus budget assumes (the DBC's GenMsgDelayTime); 0 if it gives none
+        self.emcy_inhibit_s = proto.min_interval_s(emcy_name(nn)) or 0.0
         self.sent: dict[str, int] = {"status": 0, "heartbeat": 0, "emcy": 0}
-        # (local time, from, to, why), the most recent transitions for tests and bench reports.
+        # (local time, from, to, why), the most recent transitions: what a debugger looks at first.
         self.transitions: deque[tuple[float, NodeState, NodeState, str]] = deque(maxlen=256)
         self._power_on(hw.clocks.local_time_of(self.i, 0.0), 0.0)
 
@@ -134,8 +127,7 @@ class NodeFirmware:
         self._emcy_allowed_local = local  # CANopen EMCY inhibit: earliest time of the next EMCY
         self._local = local
         self._watchdog_hold_local = NEVER
-        self._watchdog_safe_local = NEVER
-        self._set_mode(CLOSED)
+        self._watchdog_safe_local = NEVER  # the valve: closed by hw.reset_node above
         self._heartbeat(local, t)
 
     @property
@@ -265,7 +257,7 @@ class NodeFirmware:
         if new == NodeState.OPERATIONAL:
             # A target received within the hold time is current; otherwise hold what the chamber has.
             fresh = (self.last_target_kpa is not None
-                     and local - self.last_target_local < self.cfg.watchdog.hold_after_s)
+                     and local - self.last_target_local < self._hold_after_s)
             if fresh:
                 target = self.last_target_kpa
             else:
@@ -284,9 +276,8 @@ class NodeFirmware:
             self._set_mode(CLOSED)
 
     def _arm_watchdog(self, since_local: float) -> None:
-        w = self.cfg.watchdog
-        self._watchdog_hold_local = since_local + w.hold_after_s
-        self._watchdog_safe_local = since_local + w.safe_after_s
+        self._watchdog_hold_local = since_local + self._hold_after_s
+        self._watchdog_safe_local = since_local + self._safe_after_s
 
     def _set_mode(self, mode: int) -> None:
         self.hw.regulator.set_mode(self.i, mode)
@@ -329,11 +320,3 @@ class NodeFirmware:
         self.sent["emcy"] += 1
         self._emcy_allowed_local = self._local + self.emcy_inhibit_s
 
-
-def _emcy_inhibit_s(proto: Protocol, name: str) -> float:
-    """The EMCY inhibit time from the DBC (``GenMsgDelayTime``, ms, the minimum inter-arrival time the
-    bus budget assumes); 0 when the DBC gives none."""
-    msg = proto.message(name)
-    attrs = msg.dbc.attributes if msg.dbc is not None else {}
-    value = attrs["GenMsgDelayTime"].value if "GenMsgDelayTime" in attrs else 0
-    return max(float(value), 0.0) / 1000.0

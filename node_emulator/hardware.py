@@ -15,19 +15,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from dbc.names import FaultFlag
 from node_emulator.clock import NodeClocks
 from node_emulator.config import NodeConfig
+from node_emulator.fault_bits import OVERPRESSURE, SENSOR_FAULT, SUPPLY_LOW, VALVE_FAULT
 from node_emulator.orifice import mass_flow
 from node_emulator.regulator import CLOSED, FlowSchedule, RegulatorBank
 from node_emulator.sensor import SensorBank
 from node_emulator.valve import ValveBank
 
-# The fault bits the hardware monitors detect (dbc.names.FaultFlag, docs/CONVENTIONS.md).
-OVERPRESSURE = int(FaultFlag.OVERPRESSURE)
-SENSOR_FAULT = int(FaultFlag.SENSOR_FAULT)
-VALVE_FAULT = int(FaultFlag.VALVE_FAULT)
-SUPPLY_LOW = int(FaultFlag.SUPPLY_LOW)
 SCHEDULE_STEP_KPA = 2.0  # pressure grid of the flow-linearisation tables
 
 
@@ -45,7 +40,6 @@ class NodeHardware:
 
         self.clocks = NodeClocks(cfg.clock, n)
         h = self.clocks.tick_s
-        self.tick_s = h
         self.p_atm_pa = cfg.supply.atmosphere_kpa_abs * 1e3
         self.temperature_k = cfg.supply.temperature_k
         self.supply_gauge_pa = np.full(n, cfg.supply.pressure_kpa * 1e3)  # bench may lower it per node
@@ -67,7 +61,6 @@ class NodeHardware:
         self._bits = np.array([OVERPRESSURE, SENSOR_FAULT, SUPPLY_LOW, VALVE_FAULT], dtype=np.uint8)[:, None]
         self.detected = np.zeros(n, dtype=np.uint8)  # hardware fault bits currently detected
         self.reported = np.zeros(n, dtype=np.uint8)  # the bits last handed to the node's firmware
-        self.ticks = np.zeros(n, dtype=np.int64)
         self._snapshot: tuple[list[float], list[float]] | None = None
 
     def _flow_schedule(self, max_boost: np.ndarray) -> FlowSchedule:
@@ -116,7 +109,6 @@ class NodeHardware:
             exhaust_open -= w * np.minimum(x, 0.0)
             seg_start = nxt if all_due else np.where(due, nxt, seg_start)
             self._tick(mask, true_kpa)
-            self.ticks += due
             clocks.next_tick = nxt + clocks.period_global if all_due else np.where(
                 due, nxt + clocks.period_global, nxt)
         x = self.valve.position

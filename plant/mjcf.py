@@ -27,30 +27,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from host.geometry import rotation_to_quaternion_xyzw
 from host.model import ArmModel, Link
 
 
 def _vec(v: np.ndarray) -> str:
     return " ".join(f"{float(x):.17g}" for x in np.ravel(v))
-
-
-def rotation_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, robust near 180 deg)."""
-    R = np.asarray(R, dtype=float)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = np.empty(4)
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    return q / np.linalg.norm(q)
 
 
 def _inertial(link: Link) -> str:
@@ -95,8 +77,9 @@ def build_mjcf(arm: ArmModel, timestep_s: float = 0.002, integrator: str = "impl
     closers = []
     for k, link in enumerate(morph.links):
         rel = F[0] if k == 0 else np.linalg.inv(F[k - 1]) @ F[k]
+        quat_wxyz = np.roll(rotation_to_quaternion_xyzw(rel[:3, :3]), 1)  # MJCF wants w first
         lines.append(f'{indent}<body name="{link_name(k)}" pos="{_vec(rel[:3, 3])}" '
-                     f'quat="{_vec(rotation_to_quat(rel[:3, :3]))}">')
+                     f'quat="{_vec(quat_wxyz)}">')
         lines.append(f"{indent}  {_inertial(link)}")
         if k > 0:
             Rk, ok = F[k][:3, :3], F[k][:3, 3]

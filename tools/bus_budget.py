@@ -62,9 +62,12 @@ class Frame:
 @dataclass(frozen=True)
 class FrameResult:
     frame: Frame
-    frame_bits: int
     load: float
     wcrt_s: float  # math.inf when the busy period does not end (level-m utilisation >= 1)
+
+    @property
+    def frame_bits(self) -> int:
+        return self.frame.bits
 
     @property
     def deadline_met(self) -> bool:
@@ -141,7 +144,7 @@ def analyse(frames: Sequence[Frame], bitrate: float) -> BudgetResult:
                     wcrt = math.inf
                     break
                 wcrt = max(wcrt, float(J[m] + w - q * T[m] + C[m]))
-        results[order[m]] = FrameResult(f, f.bits, f.bits / (bitrate * f.period_s), float(wcrt))
+        results[order[m]] = FrameResult(f, f.bits / (bitrate * f.period_s), float(wcrt))
     return BudgetResult(float(bitrate), [results[i] for i in range(len(frames))])
 
 
