@@ -16,7 +16,6 @@ switching starts, to the end), and the update rate from the controller's count o
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -49,7 +48,7 @@ def figure8_task(cycles: float | None = None, period_s: float | None = None, set
     period/2). Validation is the task parser's, so a bad override fails the way a bad file does,
     naming the field."""
     path = resolve_task_path(str(source))
-    table = copy.deepcopy(read_toml(path, "task"))
+    table = read_toml(path, "task")  # a fresh dict per call: safe to edit
     traj = table.setdefault("trajectory", {})
     comp = table.setdefault("compliance", {})
     overrides = {"cycles": cycles, "period_s": period_s, "settle_s": settle_s, "lead_in_s": lead_in_s}
