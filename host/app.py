@@ -40,7 +40,7 @@ from host.model.arm import ArmModel
 from host.pose_source import PoseSource
 from host.scheduler import Scheduler
 from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
-from host.supervision import NodeSupervisor
+from host.supervision import NodeSupervisor, state_name
 from host.tasks.reach import check_reachable
 from host.tasks.spec import Task
 
@@ -92,9 +92,7 @@ class HostApp:
         self.install_signals = install_signals
         self.folder = run_folder
         self.sup = NodeSupervisor(cfg.supervision, period_s=1.0 / rate_hz)
-        self.trace = (
-            CanTrace(run_folder.root / f"can_trace.{cfg.logging.trace_format}") if run_folder else None
-        )
+        self.trace = CanTrace(run_folder.can_trace(cfg.logging.trace_format)) if run_folder else None
         self.io = TxRx(bus, proto, self.sup, trace=self.trace, listen_only=listen_only)
         self.pose = pose
         self.controller = None if listen_only else Controller(arm, task, cfg.controller, rate_hz)
@@ -112,7 +110,6 @@ class HostApp:
         self.stop: Stop | None = None
         self.t_start_mono = 0.0
         self.startup_s = 0.0
-        self.last_out: StepOutput | None = None
         self.p_cmd_pa = np.full(24, np.nan)
         self.run_cycles = 0
         self.step_ns: list[int] = []  # controller step alone (IK + IC + PID), per cycle
@@ -217,7 +214,7 @@ class HostApp:
             if not missing and pose_ok and not np.isnan(sup.pressure_pa[sup.required]).any():
                 break
             if missing and now > deadline:
-                states = ", ".join(f"VALVE_{n:02d}={_state(sup.state[n - 1])}" for n in missing[:8])
+                states = ", ".join(f"VALVE_{n:02d}={state_name(sup.state[n - 1])}" for n in missing[:8])
                 raise StartupError(
                     f"nodes not OPERATIONAL after {cfg.supervision.startup_timeout_s:g} s: {states}"
                     f"{' ...' if len(missing) > 8 else ''} (bus {self.io.bus.channel_info})"
@@ -287,7 +284,6 @@ class HostApp:
             compute_ns = self.sched.done()  # read-to-send: the time-critical part of the cycle
             ctl.diagnose(out, meas)
             self.p_cmd_pa = out.p_cmd
-            self.last_out = out
             self.run_cycles += 1
             self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
             if self.on_cycle is not None:
@@ -301,7 +297,10 @@ class HostApp:
         ``ramp_s`` (like the start-up), its integrators held at zero while out of the loop."""
         assert self.controller is not None
         ctl, sup, sc = self.controller, self.sup, self.cfg.supervision
-        lost_pairs = pair_mask(sup.lost & sup.required)[0::2]
+        lost = sup.lost & sup.required
+        if not lost.any() and not self._isolated and not self._rejoining:
+            return p_cmd  # the common case: every pair in the loop, nothing to hold or blend
+        lost_pairs = pair_mask(lost)[0::2]
         last = np.where(np.isnan(self.p_cmd_pa), ctl.p_safe, self.p_cmd_pa)
         for r in np.flatnonzero(lost_pairs):
             if int(r) not in self._isolated:
@@ -370,7 +369,7 @@ class HostApp:
             self._drain_supervisor_events()
             self.sched.done()
             if tick.cycle % report_every == 0:
-                states = [_state(s) for s in self.sup.state]
+                states = [state_name(s) for s in self.sup.state]
                 counts = {s: states.count(s) for s in sorted(set(states))}
                 rej = {k: v for k, v in self.io.rejected_by_reason().items() if v}
                 self.log_event(
@@ -514,13 +513,6 @@ class HostApp:
             "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes)},
             "stop_sequence": self.stop_sequence,
         }
-
-
-def _state(v: int) -> str:
-    try:
-        return NodeState(int(v)).name
-    except ValueError:
-        return "never heard" if v < 0 else str(v)
 
 
 def _ranges(nodes: tuple[int, ...]) -> str:

@@ -20,11 +20,6 @@ from dbc.protocol import Protocol
 from host.errors import UmarmError
 from host.supervision import NodeSupervisor
 
-# Minimum inter-arrival times the DBC declares for event messages (GenMsgDelayTime); see CONVENTIONS.md.
-NMT_MIN_INTERVAL_S = 0.050
-ESTOP_MIN_INTERVAL_S = 0.020
-
-
 # Interfaces umarm ships itself, constructed by open_bus directly rather than through python-can's
 # ``can.interface`` entry point: that would need a re-install to take effect and would make python-can
 # import host code behind the host's back; here the spec parser and the error messages stay in one place.
@@ -106,6 +101,9 @@ class TxRx:
         self._targets = proto.targets_sender()
         self._nmt = proto.sender(NMT)
         self._estop = proto.sender(ESTOP)
+        # Minimum inter-arrival times the DBC declares for these event messages (GenMsgDelayTime).
+        self._nmt_min_interval_s = proto.min_interval_s(NMT) or 0.0
+        self._estop_min_interval_s = proto.min_interval_s(ESTOP) or 0.0
         self._last_nmt = -1e9
         self._last_estop = -1e9
         self._rejected_seen: dict[tuple[str, str], int] = {}
@@ -162,12 +160,12 @@ class TxRx:
                 continue
             self._rejected_seen[key] = count
             name, reason = key
-            kind, nn = self.proto.kind_and_index(name)
-            if nn is None or not kind.startswith("NODE_"):
+            msg_kind, nn = self.proto.kind_and_index(name)
+            if nn is None or not msg_kind.startswith("NODE_"):
                 continue
-            what = "crc" if reason == "crc" else ("counter" if reason.startswith("counter") else reason)
+            kind = "crc" if reason == "crc" else "counter"
             for _ in range(new):
-                self.sup.on_e2e_error(nn, "crc" if what == "crc" else "counter")
+                self.sup.on_e2e_error(nn, kind)
 
     # -- send --------------------------------------------------------------------------------------
     def _send(self, msg: can.Message) -> None:
@@ -197,15 +195,15 @@ class TxRx:
         self._send(self._sync.encode({"cycle": cycle & 0xFFFF, "host_time_us": host_time_us & 0xFFFFFFFF}))
 
     def nmt(self, command: NmtCommand, node: int = 0, block: bool = False) -> bool:
-        """Send HOST_NMT unless one went out less than 50 ms ago (the DBC's minimum spacing); with
+        """Send HOST_NMT unless one went out less than the DBC's minimum spacing ago (50 ms); with
         ``block`` wait out the spacing instead of skipping (shutdown must not lose ENTER_SAFE)."""
-        if not self._spaced("_last_nmt", NMT_MIN_INTERVAL_S, block):
+        if not self._spaced("_last_nmt", self._nmt_min_interval_s, block):
             return False
         self._send(self._nmt.encode({"command": int(command), "node_id": int(node)}))
         return True
 
     def estop(self, reason: EstopReason, block: bool = False) -> bool:
-        if not self._spaced("_last_estop", ESTOP_MIN_INTERVAL_S, block):
+        if not self._spaced("_last_estop", self._estop_min_interval_s, block):
             return False
         self._send(self._estop.encode({"reason": int(reason)}))
         return True

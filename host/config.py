@@ -11,7 +11,6 @@ from pathlib import Path
 
 from dbc.names import N_NODES
 from host.controller.config import ControllerConfig, parse_controller
-from host.errors import ConfigError
 from host.fields import Fields, read_toml
 from host.supervision import POLICIES, SupervisionConfig
 
@@ -49,7 +48,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
     d = SupervisionConfig()
     nodes_raw = s.table.get("nodes", "all")
     if nodes_raw == "all":
-        nodes = tuple(range(1, N_NODES + 1))
+        nodes = d.nodes
     else:
         if (
             not isinstance(nodes_raw, list)
@@ -76,7 +75,8 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
     pose.reject_unknown(["timeout_s", "startup_timeout_s"])
     lg = top.sub("logging")
     lg.reject_unknown(["trace_format", "rrd", "rrd_every"])
-    cfg = HostConfig(
+    dl = LoggingConfig()
+    return HostConfig(
         controller=ctl,
         supervision=sup,
         pose_timeout_s=pose.number("timeout_s", HostConfig.pose_timeout_s, lo=0.0, lo_open=True),
@@ -84,12 +84,9 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
             "startup_timeout_s", HostConfig.startup_pose_timeout_s, lo=0.0, lo_open=True
         ),
         logging=LoggingConfig(
-            trace_format=lg.string("trace_format", "asc", choices=["asc", "blf"]),
-            rrd=lg.boolean("rrd", True),
-            rrd_every=lg.integer("rrd_every", 5, lo=1),
+            trace_format=lg.string("trace_format", dl.trace_format, choices=["asc", "blf"]),
+            rrd=lg.boolean("rrd", dl.rrd),
+            rrd_every=lg.integer("rrd_every", dl.rrd_every, lo=1),
         ),
         source=source,
     )
-    if cfg.pose_timeout_s < 0.0:
-        raise ConfigError(f"{source}: pose.timeout_s must be positive")
-    return cfg

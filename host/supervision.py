@@ -126,8 +126,7 @@ class NodeSupervisor:
     def _set_state(self, nn: int, state: int) -> None:
         k = nn - 1
         if state != self.state[k]:
-            old = "never heard" if self.state[k] < 0 else _state_name(int(self.state[k]))
-            self._event(nn, "state", f"{old} -> {_state_name(state)}")
+            self._event(nn, "state", f"{state_name(self.state[k])} -> {state_name(state)}")
             self.state[k] = state
 
     # -- per cycle ---------------------------------------------------------------------------------
@@ -194,9 +193,6 @@ class NodeSupervisor:
     def operational(self) -> np.ndarray:
         return self.state == NodeState.OPERATIONAL
 
-    def all_required_operational(self) -> bool:
-        return bool((self.operational() | ~self.required).all())
-
     def missing_required(self) -> list[int]:
         return [int(k) + 1 for k in np.flatnonzero(self.required & ~self.operational())]
 
@@ -209,7 +205,7 @@ class NodeSupervisor:
         return [
             {
                 "node": k + 1,
-                "state": "-" if self.state[k] < 0 else _state_name(int(self.state[k])),
+                "state": "-" if self.state[k] < 0 else state_name(self.state[k]),
                 "pressure_kpa": None
                 if np.isnan(self.pressure_pa[k])
                 else round(float(self.pressure_pa[k]) / 1e3, 1),
@@ -225,8 +221,12 @@ class NodeSupervisor:
         ]
 
 
-def _state_name(state: int) -> str:
+def state_name(v: int) -> str:
+    """A node state for messages: "never heard" (v < 0, no frame yet), the NodeState name, or UNKNOWN(v)."""
+    v = int(v)
+    if v < 0:
+        return "never heard"
     try:
-        return NodeState(state).name
+        return NodeState(v).name
     except ValueError:
-        return f"UNKNOWN({state})"
+        return f"UNKNOWN({v})"

@@ -59,7 +59,6 @@ class UnixDatagramBus(can.BusABC):
         self.dir.mkdir(mode=0o700, parents=True, exist_ok=True)
         self.channel_info = f"unix:{self.dir}"
         self.tx_dropped = 0  # frames a peer could not take (its sender buffer full): like a lost frame
-        self.peers_dropped = 0
         self._path = self.dir / f"{self.me}.s"
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         try:
@@ -135,7 +134,6 @@ class UnixDatagramBus(can.BusABC):
         with contextlib.suppress(OSError):
             (self.dir / f"{self.me}.{peer}.i").unlink()
         self._targets.pop(peer, None)
-        self.peers_dropped += 1
 
     def wait_for_peers(self, count: int, timeout_s: float) -> bool:
         """Block until ``count`` peers can receive our frames; False after ``timeout_s``.

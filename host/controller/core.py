@@ -234,11 +234,12 @@ class Controller:
         they are for logs and metrics, so they stay off the time-critical path."""
         arm = self.arm
         q = np.minimum(np.maximum(meas.q, arm.q_min), arm.q_max)
-        out.x = arm.tip_position(q)
+        pose = arm.pose(q)
+        out.x = pose.tip
         every = self.cfg.measured_compliance_every
         if every and (self.cycle - 1) % every == 0:
             out.C_meas = arm.task_compliance(
-                q, np.minimum(np.maximum(meas.p, arm.p_min), arm.p_max), self.cfg.gravity
+                q, np.minimum(np.maximum(meas.p, arm.p_min), arm.p_max), self.cfg.gravity, pose=pose
             )
         return out
 

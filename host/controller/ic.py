@@ -39,15 +39,6 @@ class IcResult:
     energy_grad: np.ndarray  # ∇_u E (12,) J/Pa
 
 
-def block_diag_pairs(T: np.ndarray) -> np.ndarray:
-    """(6, 2, 2) per-U-joint trailing maps -> the (12, 12) block-diagonal map on pair indices 2j + a."""
-    n = T.shape[0]
-    out = np.zeros((n, 2, n, 2))
-    j = np.arange(n)
-    out[j, :, j, :] = T
-    return out.reshape(2 * n, 2 * n)
-
-
 def _barrier(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gradient and Hessian diagonal of −Σ[ln x + ln(1 − x)] on normalised x ∈ (0, 1); distances floored
     so an iterate that starts outside (the trailing map moved with q) is pushed back instead of NaN."""

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.controller.ic import block_diag_pairs
 from host.model import actuation, compliance, mckibben
 from host.model.arm import LEADING_MUSCLES, TRAILING_MUSCLES, ArmModel
 from host.model.kinematics import tip_jacobian
@@ -42,7 +41,7 @@ def evaluate_reference(arm: ArmModel, q: np.ndarray, u: np.ndarray, gravity: boo
     T, Ainv = actuation.trailing_map(terms)
     tau_other = arm.grav.torque(pose) if gravity else np.zeros(12)
     t_off = (-np.einsum("jab,jb->ja", Ainv, tau_other.reshape(6, 2))).reshape(-1)
-    T_pairs = block_diag_pairs(T)
+    T_pairs = arm.block_diagonal(T)
     p = np.empty(24)
     p[LEADING_MUSCLES] = u
     p[TRAILING_MUSCLES] = T_pairs @ u + t_off

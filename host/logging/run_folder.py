@@ -34,9 +34,9 @@ class RunFolder:
             ) from None
         return cls(root)
 
-    @property
-    def can_trace(self) -> Path:
-        return self.root / "can_trace.asc"
+    def can_trace(self, fmt: str = "asc") -> Path:
+        """The CAN trace, ``fmt`` = asc | blf (host config logging.trace_format)."""
+        return self.root / f"can_trace.{fmt}"
 
     @property
     def state_log(self) -> Path:

@@ -236,12 +236,6 @@ class ArmModel:
         """G_j(q) (6, 3, 4): [k_j1, k_j2, k_jc] = G_j p_j."""
         return self.actuator_terms(q).G
 
-    def reduced_stiffness_maps(self, q: np.ndarray) -> np.ndarray:
-        """G~_j(q) (6, 3, 2): k_j as a function of the two leading pressures (trailing eliminated)."""
-        terms = self.actuator_terms(q)
-        T, _ = actuation.trailing_map(terms)
-        return actuation.reduced_stiffness_map(terms, T)
-
     def actuator_stiffness_blocks(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The six 2x2 blocks K_U,j (6, 2, 2)."""
         return actuation.stiffness_blocks(self.actuator_terms(q), np.asarray(p, dtype=float))
@@ -297,9 +291,15 @@ class ArmModel:
         return ModelState(q, p, gravity, pose.tip, J, K, C_q, C_x, compliance.vec_sym3(C_x), J_c, G_tilde,
                           w, V, iso, float(pv.sum()), pv[0::2] + pv[1::2])
 
-    def task_compliance(self, q: np.ndarray, p: np.ndarray, gravity: bool = True) -> np.ndarray:
-        """C_x (3, 3) m/N."""
-        return compliance.task_compliance(self.tip_jacobian(q), self.stiffness(q, p, gravity))[2]
+    def task_compliance(self, q: np.ndarray, p: np.ndarray, gravity: bool = True,
+                        pose: Pose | None = None) -> np.ndarray:
+        """C_x (3, 3) m/N, from one FK pass (``pose``, if given, must be ``self.pose(q)``)."""
+        if pose is None:
+            pose = self.pose(q)
+        K = self.block_diagonal(self.actuator_stiffness_blocks(q, p))
+        if gravity:
+            K = K + self.grav.hessian(pose)
+        return compliance.task_compliance(tip_jacobian(pose), K)[2]
 
     def compliance_jacobian(self, q: np.ndarray, u: np.ndarray, gravity: bool = True) -> np.ndarray:
         """J_c (6, 12) at (q, u): d vec(C_x) / d u with the trailing pressures following the balance."""

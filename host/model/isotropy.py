@@ -41,9 +41,7 @@ def most_isotropic_leading(arm: ArmModel, q: np.ndarray, gravity: bool = False, 
     hi = arm.p_max
     T, t = arm.trailing_map(q, gravity)
     # trailing = M u + t (block-diagonal M), as linear inequality constraints on x = u / scale
-    M = np.zeros((12, 12))
-    for j in range(6):
-        M[2 * j: 2 * j + 2, 2 * j: 2 * j + 2] = T[j]
+    M = arm.block_diagonal(T)
     t = t.reshape(-1)
     lo_t, hi_t = lo[1::2], hi[1::2]
     constraints = [

@@ -13,14 +13,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from host.model.compliance import VEC_COLS, VEC_ROWS
+from host.tasks.trajectory import min_jerk_scalar
+
 # vec(C) order of the paper: [C00, C11, C22, C10, C20, C21]
-VEC_INDEX = ((0, 0), (1, 1), (2, 2), (1, 0), (2, 0), (2, 1))
+VEC_INDEX = tuple(zip(VEC_ROWS.tolist(), VEC_COLS.tolist(), strict=True))
 
 
 def vec(C: np.ndarray) -> np.ndarray:
     """vec(C_x) in the paper's order, for one (3,3) or a stack (..., 3, 3)."""
-    C = np.asarray(C)
-    return np.stack([C[..., r, c] for r, c in VEC_INDEX], axis=-1)
+    return np.asarray(C)[..., VEC_ROWS, VEC_COLS]
 
 
 def unvec(v: np.ndarray) -> np.ndarray:
@@ -88,8 +90,7 @@ class ComplianceSchedule:
         k = self.index(t)
         C, w = self.profiles[k].target()
         if self.blend_s > 0.0 and k > 0 and t - self.times_s[k] < self.blend_s:
-            s = (t - self.times_s[k]) / self.blend_s
-            s = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+            s = min_jerk_scalar((t - self.times_s[k]) / self.blend_s)
             C0, w0 = self.profiles[k - 1].target()
             C = (1.0 - s) * C0 + s * C
             w = (1.0 - s) * w0 + s * w
