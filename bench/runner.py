@@ -33,11 +33,9 @@ import numpy as np
 from bench.bus_side import BenchBus
 from bench.frames import NODES_TO_HOST
 from bench.scenario import Scenario
-from dbc.protocol import Protocol
 from host.errors import UmarmError
 from host.model import ArmModel
 from host.pose_format import MocapFrame
-from node_emulator.config import NodeConfig
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig, MocapEmulator
 from plant.mocap_udp import MocapSender
@@ -49,13 +47,12 @@ class EmulatedArm:
     """Plant, nodes, wire and faults stepped together; frames in with ``from_host``, out with ``take_*``."""
 
     def __init__(self, arm: ArmModel | str | Path = "baseline", scenario: Scenario | None = None,
-                 mocap: MocapConfig | None = None, nodes: NodeConfig | None = None,
-                 protocol: Protocol | None = None, bitrate: float | None = None,
-                 stuffing: str | None = None, with_mocap: bool = True) -> None:
+                 mocap: MocapConfig | None = None, with_mocap: bool = True) -> None:
         self.plant = ArmPlant(arm)
-        # The nodes clamp to this arm's per-muscle limits (``nodes`` gives the rest of the firmware config).
-        self.bank = bank_for_arm(self.plant.arm, nodes, protocol)
-        self.bus = BenchBus(self.bank, scenario, bitrate, stuffing)
+        # The nodes clamp to this arm's per-muscle limits (the default firmware config for the rest).
+        self.bank = bank_for_arm(self.plant.arm)
+        # Bitrate and stuffing mode come from the scenario.
+        self.bus = BenchBus(self.bank, scenario)
         # The plant-node coupling (valve source, one step) is the plant's; the nodes move behind the wire.
         self.coupled = NodeDrivenPlant(self.plant, self.bank, advance=self.bus.advance)
         self.scenario = self.bus.faults.scenario

@@ -44,7 +44,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +56,7 @@ from host.can_io import open_bus
 from host.config import HostConfig
 from host.errors import UmarmError
 from host.logging.run_folder import RunFolder
+from host.logging.summary import write_summary
 from host.model.arm import ArmModel, load_arm
 from host.pose_source import PoseSource
 from host.scheduler import MAX_RATE_HZ
@@ -88,7 +89,6 @@ class SystemRun:
     rrd: Path | None
     state_log: Path
     bench_report: Path
-    metrics: dict[str, Any] = field(default_factory=dict)
 
 
 class _BenchThread(threading.Thread):
@@ -100,14 +100,12 @@ class _BenchThread(threading.Thread):
         self.chunk_s = chunk_s
         self._halt = threading.Event()
         self.error: BaseException | None = None
-        self.host_seen = False
         self.cpu_s = 0.0  # CPU time of this thread (its share of the GIL and the cores)
 
     def run(self) -> None:
         t0 = time.thread_time()
         try:
-            self.host_seen = self.runner.wait_for_host(WAIT_FOR_HOST_S, stop=self._halt.is_set)
-            if self.host_seen:
+            if self.runner.wait_for_host(WAIT_FOR_HOST_S, stop=self._halt.is_set):
                 self.runner.run_chunks(math.inf, self.chunk_s, stop=self._halt.is_set)
         except BaseException as exc:  # surfaced in the main thread after the host stops
             self.error = exc
@@ -121,12 +119,12 @@ class _BenchThread(threading.Thread):
 class _BenchProcess:
     """The bench in a child interpreter (``python -m bench.system_child``) on a ``unix:`` bus.
 
-    Same contract as ``_BenchThread`` (``start``, ``stop``, ``join``, ``is_alive``, ``error``,
-    ``host_seen``, ``cpu_s``) plus ``report()``. A plain subprocess rather than multiprocessing's spawn:
-    spawn re-runs the caller's ``__main__`` in the child, which breaks any script calling
-    ``run_system`` without a ``__main__`` guard. The child's stdin is its lifeline: closed (by ``stop``,
-    or by the parent dying) means stop; it prints ``ready`` once its bus is open and writes its report
-    to a file when it ends, whatever the reason.
+    Same contract as ``_BenchThread`` (``start``, ``stop``, ``join``, ``is_alive``, ``error``) plus
+    ``report()`` (its pacing carries the child's CPU time). A plain subprocess rather than
+    multiprocessing's spawn: spawn re-runs the caller's ``__main__`` in the child, which breaks any
+    script calling ``run_system`` without a ``__main__`` guard. The child's stdin is its lifeline:
+    closed (by ``stop``, or by the parent dying) means stop; it prints ``ready`` once its bus is open
+    and writes its report to a file when it ends, whatever the reason.
     """
 
     def __init__(self, arm: ArmModel, scenario: Scenario | None, bus_dir: Path, pose_port: int,
@@ -139,8 +137,6 @@ class _BenchProcess:
                          "report_path": str(self._report_path), "chunk_s": chunk_s}, fh)
         self._proc: subprocess.Popen[bytes] | None = None
         self.error: BaseException | None = None
-        self.host_seen = False
-        self.cpu_s = 0.0
         self._report: dict[str, Any] | None = None
 
     def start(self, timeout_s: float = WAIT_FOR_HOST_S) -> None:
@@ -198,8 +194,6 @@ class _BenchProcess:
         finally:
             with contextlib.suppress(OSError):
                 self._report_path.unlink()
-        self.host_seen = bool(out.get("host_seen"))
-        self.cpu_s = float(out.get("cpu_s", 0.0))
         if out.get("error"):
             self.error = RuntimeError(out["error"])
         self._report = out.get("report")
@@ -369,7 +363,7 @@ def run_system(
             bench_path = folder.root / "bench_report.json"
             if report:
                 try:
-                    bench_path.write_text(json.dumps(report, indent=2), encoding="utf-8")
+                    write_summary(bench_path, report)
                 except OSError as exc:
                     print(f"umarm system: cannot write {bench_path}: {exc}", file=sys.stderr)
     finally:
@@ -390,10 +384,10 @@ def run_system(
     summary["system"]["host_thread_cpu_s"] = host_cpu_s
     summary["system"]["host_wall_s"] = wall_s
     summary["system"]["processes"] = processes
-    folder.summary.write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    write_summary(folder.summary, summary)
     rrd = folder.recording if folder.recording.exists() else None
-    return SystemRun(code, folder.root, summary, folder.root / f"can_trace.{cfg.logging.trace_format}",
-                     rrd, folder.state_log, bench_path, metrics=summary["metrics"])
+    assert app.trace is not None  # HostApp keeps a trace whenever it has a run folder
+    return SystemRun(code, folder.root, summary, app.trace.path, rrd, folder.state_log, bench_path)
 
 
 def _bus_dir() -> Path:

@@ -166,11 +166,6 @@ class Wire:
         heapq.heappush(self._future, (float(t_ready), seq, msg.arbitration_id, msg, source, float(t_ready)))
         return True
 
-    @property
-    def pending(self) -> int:
-        """Frames queued or on the wire, not yet delivered."""
-        return len(self._future) + len(self._ready) + (self._in_flight is not None)
-
     def queued_by(self, source: str) -> int:
         return self._queued.get(source, 0)
 
@@ -225,7 +220,7 @@ class Wire:
         lat = self._latencies.get(tx.name)
         if lat is None:
             lat = self._latencies[tx.name] = array("d")
-        lat.append(tx.end - tx.submitted)
+        lat.append(tx.latency)
 
     # -- statistics ----------------------------------------------------------------------------------
     def stats(self) -> WireStats:
@@ -247,9 +242,3 @@ class Wire:
         self.frames = 0
         self.tx_overflow.clear()
         self._latencies.clear()
-
-
-def protocol_namer(protocol: object) -> Callable[[int], str]:
-    """``frame_id -> message name`` from a ``dbc.protocol.Protocol`` (hex ID for IDs it does not define)."""
-    by_id = {m.frame_id: m.name for m in protocol.messages}  # type: ignore[attr-defined]
-    return lambda fid: by_id.get(fid, _default_name(fid))

@@ -10,11 +10,12 @@ from __future__ import annotations
 import itertools
 import time
 
-import can
 import numpy as np
 
 from dbc.names import NodeState
 from dbc.protocol import load_protocol
+from hil_tests.traces import host_ids
+from host.can_io import open_bus
 from plant.node_coupling import CyclicTargets
 
 
@@ -25,15 +26,14 @@ def run(interface: str, channel: str, seconds: float, pressure_kpa: float = 100.
     cyclic = CyclicTargets(proto, rate_hz=rate_hz)  # SYNC + targets, START while nodes are not up
     cyclic.set_pressures(np.full(24, pressure_kpa * 1e3))
     rx = proto.receiver()
-    kwargs = {"hop_limit": 0} if interface == "udp_multicast" else {}
-    bus = can.Bus(interface=interface, channel=channel, **kwargs)
+    bus = open_bus(f"{interface}:{channel}")  # udp_multicast: hop limit 0, as on the host's own bus
     print("READY", flush=True)
     states: dict[int, int] = {}
     pressure: dict[int, float] = {}
     status_count: dict[int, int] = {}
     status_times: dict[int, list[float]] = {}
     first_all_operational = None
-    own_ids = {m.frame_id for m in proto.messages if m.senders == ["HOST"]}
+    own_ids = host_ids(proto)
     echoes = 0
     t0 = time.monotonic()
     k = 0

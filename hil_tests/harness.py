@@ -40,6 +40,7 @@ from typing import Any
 import can
 
 from hil_tests.netns import GROUP, PrivateNetwork
+from host.logging.summary import write_summary
 
 BENCH_READY = "umarm bench: running on"
 HIL_RATE_HZ = 50.0  # host control rate of the suite (why: the module docstring, docs/hil.md)
@@ -67,13 +68,6 @@ def prioritise(pid: int, nice: int = HIL_NICE, rt_priority: int | None = HIL_RT_
         return f"nice {os.getpriority(os.PRIO_PROCESS, pid)}"
     except (PermissionError, ProcessLookupError, OSError):
         return None
-
-
-def _host_ids() -> set[int]:
-    """IDs the host sends (DBC senders): on udp_multicast the host's trace also holds their echoes."""
-    from dbc.protocol import load_protocol
-
-    return {m.frame_id for m in load_protocol().messages if m.senders == ["HOST"]}
 
 
 @dataclass
@@ -157,6 +151,9 @@ class HilRun:
         """(ok, why): host-received node frames == a contiguous run of bench-sent ones; host-sent frames
         all reached the bench. ``except_ids``: left out of the node-frame comparison (a babbling node's
         flood, which the transport may not carry whole; the test accounts for it separately)."""
+        from dbc.protocol import load_protocol
+        from hil_tests.traces import host_ids
+
         bench = list(can.ASCReader(str(self.bench_dir / "bench_trace.asc")))
         host = list(can.ASCReader(str(self.host_dir / "can_trace.asc")))
 
@@ -169,7 +166,7 @@ class HilRun:
                     and m.arbitration_id not in except_ids]
         bench_rx = [key(m) for m in bench if m.is_rx and not m.is_error_frame]
         host_tx = [key(m) for m in host if not m.is_rx]
-        own = _host_ids()
+        own = host_ids(load_protocol())
         host_rx = [key(m) for m in host if m.is_rx and (m.is_error_frame or m.arbitration_id not in own)
                    and m.arbitration_id not in except_ids]
         if not host_rx:
@@ -181,10 +178,6 @@ class HilRun:
         if bench_rx != host_tx:
             return False, f"host sent {len(host_tx)} frames, bench received {len(bench_rx)} (or reordered)"
         return True, f"{len(host_rx)} node frames and {len(host_tx)} host frames matched"
-
-    def host_trace(self) -> list[can.Message]:
-        """The host's CAN trace (both directions; timestamps relative to its first frame)."""
-        return list(can.ASCReader(str(self.host_dir / "can_trace.asc")))
 
     def metrics(self) -> dict[str, Any]:
         wire = self.bench_report.get("wire", {})
@@ -202,7 +195,7 @@ class HilRun:
 
     def write_metrics(self) -> Path:
         path = self.run_dir / "metrics.json"
-        path.write_text(json.dumps(self.metrics(), indent=2), encoding="utf-8")
+        write_summary(path, self.metrics())
         return path
 
 

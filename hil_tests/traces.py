@@ -17,6 +17,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from dbc.e2e import alive_delta
 from dbc.names import N_NODES, NodeState, slot_muscle
 from dbc.protocol import Protocol, load_protocol
 
@@ -35,7 +36,8 @@ class TraceFrame:
     accepted: bool  # passed the receive checks of a fresh receiver reading this trace in order
 
 
-def _host_ids(proto: Protocol) -> frozenset[int]:
+def host_ids(proto: Protocol) -> frozenset[int]:
+    """IDs the host sends (DBC senders): on udp_multicast a host's trace also holds their echoes."""
     return frozenset(m.frame_id for m in proto.messages if m.senders == ["HOST"])
 
 
@@ -80,7 +82,7 @@ def read_trace(path: Path, proto: Protocol | None = None,
 
 def host_view(frames: Iterable[TraceFrame]) -> list[TraceFrame]:
     """The node frames a host trace received (its own echoes, if any slipped through, removed)."""
-    own = _host_ids(load_protocol())
+    own = host_ids(load_protocol())
     return [f for f in frames if f.rx and (f.error or f.frame_id not in own)]
 
 
@@ -170,7 +172,7 @@ def counter_gaps(frames: Iterable[TraceFrame]) -> tuple[int, int]:
         prev = last.get(f.frame_id)
         last[f.frame_id] = alive
         if prev is not None:
-            delta = (alive - prev) % 16
+            delta = alive_delta(prev, alive)
             if delta > 1:
                 events += 1
                 missing += delta - 1

@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from host.errors import UmarmError
     from host.logging.can_trace import CanTrace
     from host.logging.run_folder import RunFolder
+    from host.logging.summary import write_summary
     from host.model import load_arm
     from host.pose_source import parse_pose_url
     from plant.mocap_udp import MocapSender
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     pacing = runner.pacing or {"sim_time_s": 0.0, "busy_s": 0.0, "max_lag_ms": 0.0, "late_steps": 0}
     report["pacing"] = pacing
     if out is not None:
-        (out / "bench_report.json").write_text(json.dumps(report, indent=2), encoding="utf-8")
+        write_summary(out / "bench_report.json", report)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

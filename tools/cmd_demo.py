@@ -16,7 +16,6 @@ Exit code: the host's (0 task finished; 3 it stopped safely on a fault -- the su
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -109,14 +108,21 @@ def demo_summary(run: Any, tracking_from_s: float) -> dict[str, Any]:
 
 
 def _read_state(path: Path) -> dict[str, list[float]]:
-    """state.csv as columns of floats (empty cells -> nan); the profile column is skipped."""
+    """state.csv as columns of floats (empty cells -> nan); the profile column is skipped. A log with no
+    control cycles gives no columns."""
+    from host.errors import UmarmError
+    from host.logging.state_log import read_state_log
+
+    try:
+        rows = read_state_log(path)
+    except UmarmError:  # no control cycles logged: nothing to plot
+        return {}
     cols: dict[str, list[float]] = {}
-    with path.open(newline="") as fh:
-        for row in csv.DictReader(fh):
-            for k, v in row.items():
-                if k == "profile":
-                    continue
-                cols.setdefault(k, []).append(float(v) if v not in ("", None) else math.nan)
+    for row in rows:
+        for k, v in row.items():
+            if k == "profile":
+                continue
+            cols.setdefault(k, []).append(float(v) if v not in ("", None) else math.nan)
     return cols
 
 
@@ -182,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
     from host.config import HostConfig
     from host.errors import UmarmError
     from host.logging.run_folder import RunFolder
+    from host.logging.summary import write_summary
     from host.model.arm import load_arm
 
     if not (math.isfinite(args.cycles) and args.cycles > 0):
@@ -209,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
     full["demo"] = {**summary, "plots": [str(p) for p in plots], "cycles": args.cycles,
                     "period_s": task.trajectory.period_s, "figures_from_s": t_from,
                     "supervision_lost_after_cycles": DEMO_LOST_AFTER_CYCLES, "nice": nice}
-    (result.run_dir / "summary.json").write_text(json.dumps(full, indent=2), encoding="utf-8")
+    write_summary(result.run_dir / "summary.json", full)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -21,6 +21,7 @@ from experiments.ic_solvers import SolverConfig
 from host.errors import UmarmError
 from host.logging.run_folder import RunFolder
 from host.model import load_arm
+from tools.plotting import plot_folder
 
 GOALS = {"iterative_position_rmse_mm_max": 35.0, "iterative_compliance_error_max": 0.064,
          "iterative_updates_per_cycle_min": 1.0, "loop_rate_hz_min": 0.95 * 150.0}
@@ -170,10 +171,7 @@ def _plot(folder: Path, runs: dict[str, MethodRun], t_from: float) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UmarmError(f"--plot {folder}: cannot create the folder ({exc.strerror})") from exc
+    plot_folder(folder)
     colors = {"iterative": "tab:blue", "global": "tab:orange"}
     fig, axes = plt.subplots(2, 2, figsize=(13, 8))
     (a_pos, a_ce), (a_en, a_xy) = axes

@@ -21,6 +21,7 @@ from experiments.ic_benchmark import BenchmarkResult, run_benchmark
 from experiments.ic_solvers import SolverConfig
 from host.errors import UmarmError
 from host.model import load_arm
+from tools.plotting import plot_folder
 
 GOALS = {"iterative_compliance_error_pct_max": 6.54, "iterative_solve_time_ms_max": 5.0}
 
@@ -112,10 +113,7 @@ def _plot(folder: Path, result: BenchmarkResult) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UmarmError(f"--plot {folder}: cannot create the folder ({exc.strerror})") from exc
+    plot_folder(folder)
     tr = result.transitions
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     ax = axes[0]

@@ -32,12 +32,13 @@ def run(args: argparse.Namespace) -> int:
     arm = load_arm(args.arm)
     result = measure(arm, iterations=args.iterations, rate_hz=args.rate_hz, warmup=min(100, args.iterations))
     if args.lockstep:
+        from experiments.figure8 import tracking_start_s
         from host.lockstep import run_lockstep
         from host.tasks.spec import load_task
 
         task = load_task(args.lockstep)
         run_ = run_lockstep(arm, task, rate_hz=args.rate_hz)
-        after = getattr(task.trajectory, "settle_s", 0.0) + getattr(task.trajectory, "lead_in_s", 0.0)
+        after = tracking_start_s(task)
         result["lockstep"] = {"task": task.name, "after_s": after, **run_.figures(after)}
     if args.json:
         print(json.dumps(result, indent=2))

@@ -18,6 +18,7 @@ import numpy as np
 from experiments.reconfig import IsotropyStudy, Workspace, isotropy_study, sample_workspace
 from host.errors import UmarmError
 from host.model import ArmModel, load_arm
+from tools.plotting import plot_folder
 
 ARMS = ("baseline", "s_curve")
 GOALS = {"baseline_isotropy_max": 0.05, "s_curve_isotropy_min": 0.85}
@@ -94,10 +95,7 @@ def _plot(folder: Path, arms: dict[str, ArmModel], studies: dict[str, IsotropySt
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UmarmError(f"--plot {folder}: cannot create the folder ({exc.strerror})") from exc
+    plot_folder(folder)
     fig = plt.figure(figsize=(16, 8))
     for r, (name, arm) in enumerate(arms.items()):
         st, ws = studies[name], spaces[name]

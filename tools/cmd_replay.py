@@ -21,9 +21,9 @@ import numpy as np
 
 from experiments.replay import SOURCES, ReplayResult, run_replay, skeleton_points
 from experiments.replay_recording import write_replay_recording
-from host.errors import UmarmError
 from host.logging import RunFolder, write_summary
 from host.model import load_arm
+from tools.plotting import plot_folder
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,10 +94,7 @@ def _plot(folder: Path, res: ReplayResult) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UmarmError(f"--plot {folder}: cannot create the folder ({exc.strerror})") from exc
+    plot_folder(folder)
     fig, axes = plt.subplots(6, 2, figsize=(12, 13), sharex=True)
     for k, ax in enumerate(axes.flat):  # row = U-joint j, column = axis a (q[2j + a])
         ax.plot(res.t, res.q_recorded[:, k], color="tab:blue", lw=1, label="recorded")

@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bench.bitstuff import actual_frame_bits, crc15, stuffable_bits
-from bench.wire import Wire, protocol_namer
+from bench.frames import FrameTable
+from bench.wire import Wire
 from dbc.names import status_name
 from dbc.protocol import Protocol
 from tools.bus_budget import frame_bits
@@ -86,7 +87,7 @@ def test_load_and_latency_of_one_control_cycle(proto: Protocol, stuffing: str) -
     worst-case 3090 bits per 6.667 ms = 46.35 % load, and NODE_STATUS_24 (lowest ID) waits for all."""
     senders = {"sync": proto.sender("HOST_SYNC"), "targets": proto.targets_sender()}
     senders.update({nn: proto.sender(status_name(nn)) for nn in range(1, 25)})
-    wire = Wire(proto.bitrate, stuffing, name_of=protocol_namer(proto))
+    wire = Wire(proto.bitrate, stuffing, name_of=FrameTable(proto).name)
     period = 1.0 / 150.0
     for k in range(150):
         for msg, src in _cycle_frames(proto, k * period, senders):
