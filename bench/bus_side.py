@@ -1,6 +1,8 @@
 """The emulated arm as the bus sees it: the node bank behind the wire model and the fault injector.
 
-``BenchBus.advance(dt, chamber_gauge_pa)`` replaces ``NodeBank.advance`` in the plant loop. Inside one
+``BenchBus.advance(dt, chamber_gauge_pa)`` replaces ``NodeBank.advance`` in the plant loop (or, for a
+caller that must stop inside a step -- the lock-step runner at a frame for the host --, ``begin_step``,
+``advance_to`` as often as needed, ``end_step``). Inside one
 plant step it advances the bank in sub-steps that end at the frame deliveries of the wire model, so a
 node receives HOST_SYNC when its last bit leaves the wire and queues its status reply then -- the
 latency chain SYNC -> 24 replies is the bus's, not the plant step's. Deliveries closer than
@@ -52,6 +54,13 @@ class BenchBus:
         self.transmissions: list[Transmission] = []
         self.from_host_count = 0
         self.to_host_count = 0
+        self.frames_in = 0  # every frame offered to the bus (host, nodes, babblers, error frames)
+        self.frames_lost = 0  # lost by a CAN fault before the wire
+        self.frames_refused = 0  # a full transmit queue (Wire.tx_overflow)
+        self._t_end = bank.time  # the current plant step (begin_step .. end_step)
+        self._dt = 0.0
+        self._chamber = np.zeros(bank.n)
+        self._flow = np.zeros(bank.n)
 
     @property
     def time(self) -> float:
@@ -66,35 +75,76 @@ class BenchBus:
     def _submit(self, msg: can.Message, t: float, source: str) -> None:
         t = max(t, self.wire.now)  # queued while the wire was already further (same sub-step)
         fate = self.faults.can.on_frame(msg, t)
-        if fate is not None:
-            self.wire.submit(fate[0], fate[1], source)
+        if fate is None:
+            self.frames_in += 1
+            self.frames_lost += 1
+            return
+        self._to_wire(fate[0], fate[1], source)
+
+    def _to_wire(self, msg: can.Message, t: float, source: str) -> None:
+        self.frames_in += 1
+        if not self.wire.submit(msg, t, source):
+            self.frames_refused += 1
+
+    def unaccounted(self) -> int:
+        """Frames offered to the bus that were neither lost by a fault, refused by a full transmit queue,
+        carried by the wire nor still queued on it: 0 unless a frame vanished inside the bench."""
+        w = self.wire
+        return self.frames_in - self.frames_lost - self.frames_refused - w.carried - w.pending()
 
     # -- time ----------------------------------------------------------------------------------------
     def advance(self, dt: float, chamber_gauge_pa: np.ndarray) -> np.ndarray:
         """Advance nodes and wire by ``dt``; return the valves' mean mass flow (kg/s) over the step."""
+        self.begin_step(dt, chamber_gauge_pa)
+        return self.end_step()
+
+    def begin_step(self, dt: float, chamber_gauge_pa: np.ndarray) -> None:
+        """Start a plant step of ``dt`` at the bank's time, the chamber pressures held over it."""
+        t0 = self.bank.time
+        self._t_end = t0 + dt
+        self._dt = dt
+        self._chamber = chamber_gauge_pa
+        self._flow = np.zeros(self.bank.n)
+        self._update_faults(t0, self._t_end)
+
+    def advance_to(self, t: float) -> None:
+        """Run the wire (and the nodes, where a frame reaches them) up to ``t`` inside the current step,
+        so frames for the host are delivered by ``t`` and the host may submit frames from ``t`` on. The
+        bank itself may stay behind ``t``: it only has to be at the instants a node receives something."""
+        self._run_wire(min(t, self._t_end))
+        self._deliver(self.wire.advance(min(t, self._t_end)))
+
+    def end_step(self) -> np.ndarray:
+        """Finish the current step; the valves' mean mass flow (kg/s) over it."""
+        bank, t_end, dt = self.bank, self._t_end, self._dt
+        self._run_wire(t_end)
+        sub = max(t_end - bank.time, 0.0)
+        if sub > 0:
+            self._flow += bank.advance(sub, self._chamber) * sub
+        self._collect_node_frames()
+        self._deliver(self.wire.advance(t_end))
+        return self._flow / dt if dt > 0 else self._flow
+
+    @property
+    def step_end(self) -> float:
+        return self._t_end
+
+    def _run_wire(self, t: float) -> None:
+        """Every wire event up to ``t``: deliveries (the bank advanced to the instant a node receives)
+        and the node frames they cause."""
         bank, wire = self.bank, self.wire
-        t0 = bank.time
-        t_end = t0 + dt
-        self._update_faults(t0, t_end)
-        flow = np.zeros(bank.n)
         while True:
             nxt = wire.next_event()
-            if nxt is None or nxt > t_end:
+            if nxt is None or nxt > t:
                 break
             done = wire.advance(nxt)
             if any(self._to_nodes(tx.msg) for tx in done):
                 # The bank only needs to be at the delivery instant when a node receives something.
                 sub = max(nxt - bank.time, 0.0)
                 if sub > self.delivery_resolution_s:
-                    flow += bank.advance(sub, chamber_gauge_pa) * sub
+                    self._flow += bank.advance(sub, self._chamber) * sub
             self._deliver(done)
             self._collect_node_frames()
-        sub = max(t_end - bank.time, 0.0)
-        if sub > 0:
-            flow += bank.advance(sub, chamber_gauge_pa) * sub
-        self._collect_node_frames()
-        self._deliver(wire.advance(t_end))
-        return flow / dt if dt > 0 else flow
 
     def _to_nodes(self, msg: can.Message) -> bool:
         return msg.is_error_frame or self.frames.info(msg.arbitration_id).direction != NODES_TO_HOST
@@ -103,12 +153,12 @@ class BenchBus:
         f = self.faults
         f.update(t0)
         for msg, source in f.nodes.update(t0):
-            self.wire.submit(msg, t0, source)
+            self._to_wire(msg, t0, source)
         self._collect_node_frames()  # e.g. the boot-up heartbeat of a node powered on just now
         if f.can.babblers:
             w = self.wire
             for msg, ready, source in f.can.babble(t0, t1, w.queued_by, w.bitrate, w.tx_queue_limit):
-                w.submit(msg, ready, source)
+                self._to_wire(msg, ready, source)
 
     def _collect_node_frames(self) -> None:
         t = self.bank.time
@@ -137,5 +187,8 @@ class BenchBus:
         """Measured load and latency, what every fault did, and the frame counts (JSON-ready)."""
         return {"wire": self.wire.stats().as_dict(), "faults": self.faults.log.as_dict(),
                 "frames": {"from_host": self.from_host_count, "to_host": self.to_host_count,
+                           "offered": self.frames_in, "lost": self.frames_lost,
+                           "refused": self.frames_refused,
+                           "unaccounted": self.unaccounted(),
                            "discarded_silent_nodes": dict(self.hooks.discarded),
                            "undelivered_silent_nodes": dict(self.hooks.undelivered)}}

@@ -15,7 +15,7 @@ from bench.frames import FrameTable
 from bench.mocap_faults import MocapFaults
 from bench.node_faults import NodeFaults
 from bench.node_hooks import NodeFaultHooks
-from bench.scenario import CAN, EMPTY, MOCAP, NODE, Scenario
+from bench.scenario import CAN, EMPTY, HOST, MOCAP, NODE, Scenario
 from dbc.protocol import Protocol
 
 
@@ -30,7 +30,7 @@ class FaultInjector:
         self.can = CanFaults([f for f in faults if f.layer == CAN], protocol, self.frames, self.log, seed)
         self.nodes = NodeFaults([f for f in faults if f.layer == NODE], hooks, self.log)
         self.mocap = MocapFaults([f for f in faults if f.layer == MOCAP], self.log, seed)
-        self._can_specs = [f for f in faults if f.layer in (CAN, MOCAP)]
+        self._can_specs = [f for f in faults if f.layer in (CAN, MOCAP, HOST)]  # start/end events
         self._was_active: set[int] = set()
 
     def update(self, t: float) -> None:

@@ -36,6 +36,7 @@ from bench.scenario import Scenario
 from host.errors import UmarmError
 from host.model import ArmModel
 from host.pose_format import MocapFrame
+from node_emulator.config import load_config
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig, MocapEmulator
 from plant.mocap_udp import MocapSender
@@ -49,30 +50,81 @@ class EmulatedArm:
     def __init__(self, arm: ArmModel | str | Path = "baseline", scenario: Scenario | None = None,
                  mocap: MocapConfig | None = None, with_mocap: bool = True) -> None:
         self.plant = ArmPlant(arm)
-        # The nodes clamp to this arm's per-muscle limits (the default firmware config for the rest).
-        self.bank = bank_for_arm(self.plant.arm)
+        seed = scenario.seed if scenario is not None else 0
+        # The nodes clamp to this arm's per-muscle limits (the default firmware config for the rest);
+        # their clock drift and sensor noise, and the mocap noise, are drawn from the scenario's seed.
+        self.bank = bank_for_arm(self.plant.arm, load_config().with_run_seed(seed))
         # Bitrate and stuffing mode come from the scenario.
         self.bus = BenchBus(self.bank, scenario)
-        # The plant-node coupling (valve source, one step) is the plant's; the nodes move behind the wire.
+        # The plant-node coupling (valve source) is the plant's; the nodes move behind the wire, stepped
+        # here through BenchBus.begin_step / advance_to / end_step so a run can stop inside a step.
         self.coupled = NodeDrivenPlant(self.plant, self.bank, advance=self.bus.advance)
         self.scenario = self.bus.faults.scenario
-        self.mocap = MocapEmulator(mocap) if with_mocap else None
+        self.mocap = MocapEmulator(mocap or MocapConfig(seed=seed)) if with_mocap else None
         self._mocap_out: list[MocapFrame] = []
         self.dt = self.plant.dt
-        # Highest true chamber pressure seen (gauge Pa), per muscle: the "never beyond limits" evidence.
+        self._in_step = False
+        # Highest true chamber pressure seen (gauge Pa), per muscle: the "never beyond limits" evidence;
+        # and how many (plant step, muscle) samples were above the arm's per-muscle maximum.
         self.max_chamber_pa = self.plant.chamber_gauge_pa.copy()
+        self.min_chamber_pa = self.plant.chamber_gauge_pa.copy()
+        m = self.plant.arm.morph
+        self.limits_pa: tuple[np.ndarray, np.ndarray] | None = (np.asarray(m.p_min_pa, float),
+                                                                 np.asarray(m.p_max_pa, float))
+        self.limit_violations = 0
 
     @property
     def time(self) -> float:
+        """Simulation time of the last whole plant step."""
         return self.bank.time
+
+    @property
+    def now(self) -> float:
+        """Simulation time the bus has reached (inside a plant step after ``advance_to``)."""
+        return self.bus.wire.now
 
     def from_host(self, msg: can.Message, t: float | None = None) -> None:
         self.bus.from_host(msg, t)
 
     def step(self) -> None:
+        """One whole plant step (nodes, wire, plant, mocap)."""
+        if not self._in_step:
+            self._begin_step()
+        self._end_step()
+
+    def advance_to(self, t: float) -> None:
+        """Move the bus to ``t`` exactly and the plant by every whole step that ends by then: the
+        lock-step runner stops here at every frame for the host and at every host timer."""
+        while True:
+            if not self._in_step:
+                self._begin_step()
+            if t < self.bus.step_end:
+                self.bus.advance_to(t)
+                return
+            self._end_step()
+            if t <= self.bank.time:
+                return
+
+    def next_event(self) -> float:
+        """The next instant at which something can reach the host: a wire event or a plant step's end
+        (mocap frames leave at step ends)."""
+        end = self.bus.step_end if self._in_step else self.bank.time + self.dt
+        nxt = self.bus.wire.next_event()
+        return end if nxt is None else min(nxt, end)
+
+    def _begin_step(self) -> None:
+        self.bus.begin_step(self.dt, self.plant.chamber_gauge_pa)
+        self._in_step = True
+
+    def _end_step(self) -> None:
         p = self.plant
-        self.coupled.step()
+        p.step(self.bus.end_step())
+        self._in_step = False
         np.maximum(self.max_chamber_pa, p.chamber_gauge_pa, out=self.max_chamber_pa)
+        np.minimum(self.min_chamber_pa, p.chamber_gauge_pa, out=self.min_chamber_pa)
+        if self.limits_pa is not None:  # above the maximum: a vented chamber the arm stretches while its
+            # valve is closed drops a few kPa below atmosphere, which harms nothing (seen down to -5.7 kPa)
+            self.limit_violations += int(np.count_nonzero(p.chamber_gauge_pa > self.limits_pa[1]))
         if self.mocap is not None:
             t = self.bank.time
             if self.mocap.sample_due(t):
@@ -95,6 +147,8 @@ class EmulatedArm:
         out["sim_time_s"] = self.time
         out["node_states"] = {f"{n.nn:02d}": n.state.name for n in self.bank.nodes}
         out["max_chamber_kpa"] = [round(float(v) * 1e-3, 3) for v in self.max_chamber_pa]
+        out["min_chamber_kpa"] = [round(float(v) * 1e-3, 3) for v in self.min_chamber_pa]
+        out["true_limit_violations"] = self.limit_violations
         if self.mocap is not None:
             out["mocap"] = {"sampled": self.mocap.sampled, "dropped_by_emulator": self.mocap.dropped}
         return out

@@ -47,6 +47,7 @@ REQUIRED = object()
 CAN = "can"  # acts on frames in the wire model
 NODE = "node"  # acts on the emulated node hardware/firmware through the bank hooks
 MOCAP = "mocap"  # acts on the motion-capture frames before the emitter sends them
+HOST = "host"  # acts on the simulated host platform (virtual time only, bench.cosim)
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,9 @@ FAULT_TYPES: dict[str, FaultType] = {
                                help="motion-capture frames lost"),
     "mocap_latency": FaultType(MOCAP, {"latency_s": _nonneg(), "jitter_s": _nonneg(0.0)}, nodes="none",
                                help="motion-capture frames delivered later (uniform jitter 0..jitter_s)"),
+    "host_stall": FaultType(HOST, {}, nodes="none",
+                            help="virtual time: the host is off its core from start_s for duration_s (frames "
+                                 "wait in its buffers, its deadlines are met late)"),
 }
 
 
@@ -159,12 +163,20 @@ class Scenario:
     stuffing: str = "worst"
     description: str = ""
     path: Path | None = None
+    # [host]: the simulated host platform of a lock-step run (bench.cosim.HostTiming): its frames reach
+    # the wire tx_delay_s +- tx_jitter_s after the cycle's deadline (the host's read-to-send time).
+    host_tx_delay_s: float = 0.0008
+    host_tx_jitter_s: float = 0.0002
+    # [hil] and [expect]: the host side of a HIL test case and what must hold (bench.hil_case)
+    hil: Mapping[str, Any] = field(default_factory=dict)
+    expect: Mapping[str, Any] = field(default_factory=dict)
 
 
 EMPTY = Scenario(name="no faults")
-_TOP_KEYS = {"scenario", "bus", "faults"}
+_TOP_KEYS = {"scenario", "bus", "host", "faults", "hil", "expect"}
 _SCENARIO_KEYS = {"name", "description", "duration_s", "seed"}
 _BUS_KEYS = {"bitrate", "stuffing"}
+_HOST_KEYS = {"tx_delay_s", "tx_jitter_s"}
 _COMMON_KEYS = {"type", "start_s", "duration_s", "nodes", "messages", "direction"}
 
 
@@ -263,13 +275,34 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>",
     stuffing = bus.get("stuffing", "worst")
     if stuffing not in STUFFING_MODES:
         raise c.fail("bus.stuffing", stuffing, f"one of {', '.join(map(repr, STUFFING_MODES))}")
+    host = c.table("[host]", data.get("host", {}))
+    c.keys("[host]", host, _HOST_KEYS)
+    timing = {}
+    defaults = (("tx_delay_s", Scenario.host_tx_delay_s), ("tx_jitter_s", Scenario.host_tx_jitter_s))
+    for key, default in defaults:
+        v = c.number(f"host.{key}", host.get(key, default))
+        if not 0.0 <= v <= 0.1:
+            raise c.fail(f"host.{key}", v, "a time in [0, 0.1] s")
+        timing[key] = float(v)
+    if timing["tx_jitter_s"] > timing["tx_delay_s"]:
+        raise c.fail("host.tx_jitter_s", timing["tx_jitter_s"],
+                     f"at most host.tx_delay_s ({timing['tx_delay_s']:g} s)")
     raw_faults = data.get("faults", [])
     if not isinstance(raw_faults, list):
         raise c.fail("faults", raw_faults, "an array of tables ([[faults]])")
     faults = tuple(_parse_fault(c, k, raw) for k, raw in enumerate(raw_faults))
-    return Scenario(name=name, faults=faults, duration_s=duration, seed=seed, bitrate=float(bitrate),
-                    stuffing=stuffing, description=description,
-                    path=None if source.startswith("<") else Path(source))
+    hil = c.table("[hil]", data.get("hil", {}))
+    expect = c.table("[expect]", data.get("expect", {}))
+    sc = Scenario(name=name, faults=faults, duration_s=duration, seed=seed, bitrate=float(bitrate),
+                  stuffing=stuffing, description=description,
+                  path=None if source.startswith("<") else Path(source),
+                  host_tx_delay_s=timing["tx_delay_s"], host_tx_jitter_s=timing["tx_jitter_s"],
+                  hil=hil, expect=expect)
+    if hil or expect:
+        from bench.hil_case import parse_case  # the test-case sections: validated here, at load
+
+        parse_case(sc, source)
+    return sc
 
 
 def _parse_fault(c: _Checker, k: int, raw: Any) -> FaultSpec:
@@ -287,6 +320,8 @@ def _parse_fault(c: _Checker, k: int, raw: Any) -> FaultSpec:
     if kind == "babbling_node":
         allowed -= {"messages", "direction"}
     c.keys(f"{where} ({kind})", raw, allowed)
+    if ft.layer == HOST and "duration_s" not in raw:
+        raise ConfigError(f"{c.source}: {where}.duration_s is missing: {kind} needs how long the host stalls")
     if "start_s" not in raw:
         raise ConfigError(f"{c.source}: {where}.start_s is missing: expected a start time >= 0 s")
     start = c.number(f"{where}.start_s", raw["start_s"])

@@ -1,36 +1,34 @@
-"""The whole system: the real host program against the emulated arm, the bench in a thread of this
-process on a ``virtual`` bus (``processes=1``) or in a child process on a ``unix:`` bus (``processes=2``).
+"""The whole system: the real host program against the emulated arm, in virtual or in real time.
 
-``run_system`` is what ``umarm demo`` (and other whole-system commands) call. It wires, and adds nothing
-to, the two programs that already exist:
+``run_system`` is what ``umarm demo``, ``umarm hil`` and the other whole-system commands call. It wires,
+and adds nothing to, the two programs that already exist:
 
-* the host: ``host.app.HostApp`` -- the object ``umarm host`` runs -- with its own bus handle opened by
-  ``host.can_io.open_bus`` and its ``PoseSource`` on a loopback UDP port. The host does not know the bench
-  is there (CONVENTIONS.md, "Parts never do"): it gets no callback into the bench, only ``on_cycle``
-  for the progress report;
-* the bench: ``bench.runner.BenchRunner`` around an ``EmulatedArm`` (MuJoCo plant, 24 node firmwares,
-  wire timing model, scenario faults, mocap emulation) with ONE bus handle and the ``MocapSender`` to the
-  host's pose port, paced to the wall clock.
+* the host: ``host.app.HostApp`` -- the object ``umarm host`` runs -- with a bus handle and a
+  ``PoseSource``. The host does not know the bench is there (CONVENTIONS.md, "Parts never do"): it gets
+  no callback into the bench, only ``on_cycle`` for the progress report;
+* the bench: an ``EmulatedArm`` (MuJoCo plant, 24 node firmwares, wire timing model, scenario faults,
+  mocap emulation).
 
-Two processes (``_BenchProcess``, ``bench.system_child``) give host and bench a GIL and a core each; the
-thread mode below stays for tests and callers that want one process.
+Two clocks (docs/bench.md):
 
-Threads, not one asyncio loop (docs/bench.md, "Whole system in one process"): the host keeps its
-absolute-deadline scheduler and blocking loop unchanged (an event loop would mean a second, async
-copy of ``HostApp``), and both sides spend most of their time sleeping; MuJoCo and numpy hand the GIL
-back during their kernels. The host runs in the calling thread (signal handlers need the main thread),
-the bench in a daemon thread that starts its clock only when the host's first frame arrives, so the
-host's start-up (model set-up, imports) does not eat into the bench's real-time budget.
+* ``clock="virtual"`` (lock-step, ``bench.cosim``): host and bench in this process on one
+  ``VirtualTimeLoop`` whose clock is the simulation's. The deployed host runs at exactly its rate with
+  its deployed supervision, every frame arrives at the instant the wire model computes, and the run is a
+  pure function of (arm, task, scenario, seed): the same CAN trace and state log bytes every time.
+* ``clock="realtime"``: the host in this process on a real event loop, the bench in a child interpreter
+  (``python -m bench.system_child``, ``_BenchProcess``) paced to the wall clock, the two on a ``unix:``
+  bus (AF_UNIX datagrams, ``host.unix_bus``) in a private temporary directory and the pose on a loopback
+  UDP port: transport, process boundaries and wake-up latency are real, and so is the machine's load.
 
 Run folder (``host.logging.run_folder.RunFolder``): the host's files (``can_trace.asc``, ``state.csv``,
 ``run.rrd``, ``events.log``, ``summary.json``) plus ``bench_report.json``; ``summary.json`` gains a
-``system`` section (achieved loop rate, measured bus load, bench pacing).
+``system`` section (clock, achieved loop rate, measured bus load, bench pacing or simulation speed).
 """
 
 from __future__ import annotations
 
 import contextlib
-import itertools
+import dataclasses
 import json
 import math
 import os
@@ -67,15 +65,8 @@ from plant.node_coupling import node_config_for_arm
 
 Progress = Callable[[float, float], None]  # (task seconds done, task seconds in all)
 
-_channels = itertools.count()
+CLOCKS = ("virtual", "realtime")
 WAIT_FOR_HOST_S = 60.0  # the bench waits this long for the host's first frame
-# GIL hand-over interval while both run: Python's default 5 ms is most of a 6.67 ms control cycle, so a
-# thread waiting for the GIL could miss a deadline behind one slice of the other (docs/bench.md).
-SWITCH_INTERVAL_S = 0.0005
-# What the whole-system commands (umarm demo, umarm figure8) use: the bench in its own process, so host
-# and bench do not share one GIL (docs/bench.md: loop rate and deadline misses measured in both modes).
-# run_system's own default stays 1 (tests, tools/bench_system.py, notebooks keep one process).
-WHOLE_SYSTEM_PROCESSES = 2
 
 
 @dataclass
@@ -89,31 +80,9 @@ class SystemRun:
     rrd: Path | None
     state_log: Path
     bench_report: Path
-
-
-class _BenchThread(threading.Thread):
-    """The bench's real-time loop, stopped by ``stop()``; any exception is kept for the caller."""
-
-    def __init__(self, runner: BenchRunner, chunk_s: float = 0.25) -> None:
-        super().__init__(name="umarm-bench", daemon=True)
-        self.runner = runner
-        self.chunk_s = chunk_s
-        self._halt = threading.Event()
-        self.error: BaseException | None = None
-        self.cpu_s = 0.0  # CPU time of this thread (its share of the GIL and the cores)
-
-    def run(self) -> None:
-        t0 = time.thread_time()
-        try:
-            if self.runner.wait_for_host(WAIT_FOR_HOST_S, stop=self._halt.is_set):
-                self.runner.run_chunks(math.inf, self.chunk_s, stop=self._halt.is_set)
-        except BaseException as exc:  # surfaced in the main thread after the host stops
-            self.error = exc
-        finally:
-            self.cpu_s = time.thread_time() - t0
-
-    def stop(self) -> None:
-        self._halt.set()
+    clock: str = "virtual"
+    wall_time_s: float = 0.0
+    transmissions: list[Any] | None = None  # virtual time, keep_transmissions: every frame on the wire
 
 
 class _BenchProcess:
@@ -271,78 +240,162 @@ def run_system(
     host_config: HostConfig | None = None,
     duration_s: float | None = None,
     install_signals: bool | None = None,
-    switch_interval_s: float = SWITCH_INTERVAL_S,
     linger_s: float = 0.0,
-    processes: int = 1,
+    clock: str = "virtual",
+    seed: int | None = None,
+    keep_transmissions: bool = False,
 ) -> SystemRun:
     """Run ``task`` with the real host against the emulated ``arm``; return when the host stops.
 
-    ``out_dir`` None makes ``runs/host-<time>``. ``duration_s`` overrides the task length (as
-    ``umarm host --duration``). ``progress(t_done, t_total)`` is called once per control cycle from the
-    host's thread: keep it cheap. ``linger_s`` keeps the bench running that long after the host
-    returned (what the nodes do on their own after a safe stop: watchdogs, venting). A bad arm, task or
-    scenario raises ``UmarmError`` before anything runs.
-
-    ``processes`` 1: the bench in a thread of this process on a ``virtual`` bus (one GIL for both);
-    2: the bench in a spawned child process on a ``unix:`` bus in a private temporary directory (AF_UNIX
-    datagrams, no IP), so host and bench each get a core (docs/bench.md). The child is stopped and
-    joined, and the directory removed, on every exit path.
+    ``out_dir`` None makes ``runs/system-<time>``. ``duration_s`` overrides the task length (as
+    ``umarm host --duration``). ``progress(t_done, t_total)`` is called once per control cycle: keep it
+    cheap. ``linger_s`` keeps the bench running that long after the host returned (what the nodes do on
+    their own after a safe stop: watchdogs, venting). ``seed`` replaces the scenario's seed.
+    ``keep_transmissions`` (virtual time): keep every frame the wire carried (``SystemRun.transmissions``)
+    and write them as ``bench_trace.asc``. A bad arm, task, scenario or option raises ``UmarmError``
+    before anything runs. In real time the child process is stopped and joined, and its bus directory
+    removed, on every exit path.
     """
     if not (0.0 < rate_hz <= MAX_RATE_HZ):
         raise UmarmError(f"control rate {rate_hz:g} Hz: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise UmarmError(f"duration {duration_s:g} s: expected a positive number of seconds")
-    if processes not in (1, 2):
-        raise UmarmError(f"processes {processes!r}: expected 1 (bench in a thread) or 2 (in a child process)")
+    if clock not in CLOCKS:
+        raise UmarmError(f"clock {clock!r}: expected one of {', '.join(CLOCKS)}")
     arm_model = arm if isinstance(arm, ArmModel) else load_arm(str(arm))
     node_config_for_arm(arm_model)  # the arm's pressure limits must suit the node firmware: fail early
     task_obj = task if isinstance(task, Task) else load_task(task)
     sc = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
+    if seed is not None:
+        sc = dataclasses.replace(sc or Scenario(name="no faults"), seed=int(seed))
     cfg = host_config or HostConfig()
-    proto = load_protocol()
     folder = RunFolder.create(out_dir, command="system")
     if install_signals is None:
         install_signals = threading.current_thread() is threading.main_thread()
     total = task_obj.duration_s if duration_s is None else duration_s
-
-    channel = f"umarm-system-{os.getpid()}-{next(_channels)}"
-    emulated = EmulatedArm(arm_model, sc) if processes == 1 else None
-    pose = PoseSource("udp://127.0.0.1:0")
-    sender = bench_bus = host_bus = None
-    bus_dir: Path | None = None
-    bench: _BenchThread | _BenchProcess | None = None
-    report: dict[str, Any] = {}
     cycle_times: list[float] = []
+
+    def on_cycle(app: HostApp) -> None:
+        cycle_times.append(app.now())
+        if progress is not None:
+            progress(app.run_cycles / app.rate_hz, total)
+
+    def make_host(bus: Any, pose: PoseSource) -> HostApp:
+        return HostApp(arm_model, task_obj, cfg, bus, load_protocol(), pose, rate_hz, folder,
+                       duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals,
+                       cpu_clock=time.perf_counter_ns)
+
+    run = (_run_virtual if clock == "virtual" else _run_realtime)(
+        arm_model, sc, folder, make_host, linger_s, keep_transmissions)
+    summary = json.loads(folder.summary.read_text(encoding="utf-8"))
+    summary["system"] = {"clock": clock, **system_figures(cycle_times, run.report), **run.system}
+    write_summary(folder.summary, summary)
+    rrd = folder.recording if folder.recording.exists() else None
+    return SystemRun(run.exit_code, folder.root, summary, folder.can_trace(cfg.logging.trace_format), rrd,
+                     folder.state_log, folder.root / "bench_report.json", clock,
+                     run.system["wall_time_s"], run.transmissions)
+
+
+@dataclass
+class _Ran:
+    exit_code: int
+    report: dict[str, Any]  # the bench's
+    system: dict[str, Any]  # figures for summary.json's system section
+    transmissions: list[Any] | None = None
+
+
+def _write_bench_report(folder: RunFolder, report: dict[str, Any]) -> None:
+    path = folder.root / "bench_report.json"
     try:
-        if processes == 1:
-            assert emulated is not None
-            sender = MocapSender(pose.port)
-            bench_bus = open_bus(f"virtual:{channel}", proto.bitrate)
-            host_bus = open_bus(f"virtual:{channel}", proto.bitrate)
-            runner = BenchRunner(emulated, bench_bus, sender)
-        else:
-            bus_dir = _bus_dir()
-            host_bus = open_bus(f"unix:{bus_dir}", proto.bitrate)
+        write_summary(path, report)
+    except OSError as exc:
+        print(f"umarm system: cannot write {path}: {exc}", file=sys.stderr)
 
-        def on_cycle(app: HostApp) -> None:
-            cycle_times.append(time.monotonic())
-            if progress is not None:
-                progress(app.run_cycles / app.rate_hz, total)
 
-        app = HostApp(arm_model, task_obj, cfg, host_bus, proto, pose, rate_hz, folder,
-                      duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals)
-        old_switch = sys.getswitchinterval()
+def _run_virtual(arm: ArmModel, sc: Scenario | None, folder: RunFolder,
+                 make_host: Callable[[Any, PoseSource], HostApp], linger_s: float,
+                 keep_transmissions: bool) -> _Ran:
+    """Host and bench on one virtual-time loop (``bench.cosim``)."""
+    from bench.cosim import CoSim
+    from bench.virtual_time import run_virtual
+
+    emulated = EmulatedArm(arm, sc)
+    emulated.bus.keep_transmissions = keep_transmissions
+    world = CoSim(emulated, host_timing(sc), seed=emulated.scenario.seed)
+    app = make_host(world.bus, world.pose)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        code = run_virtual(app.run_async(), world)
+        world.stop_delivering()
+        if linger_s > 0:
+            world.run_for(linger_s)
+    finally:  # every exit path (start-up failure, Ctrl-C) still leaves the bench's report
+        wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
+        report = emulated.report()
+        report["cosim"] = world.report()
+        report["pacing"] = {"sim_time_s": emulated.now, "wall_s": wall_s, "cpu_s": cpu_s,
+                            "real_time_factor": emulated.now / wall_s if wall_s > 0 else None}
+        _write_bench_report(folder, report)
+        world.close()
+    transmissions = emulated.bus.transmissions if keep_transmissions else None
+    if transmissions is not None:
+        _write_bus_trace(folder.root / "bench_trace.asc", transmissions)
+    return _Ran(code, report, {"wall_time_s": wall_s, "sim_time_s": emulated.now,
+                               "real_time_factor": report["pacing"]["real_time_factor"]}, transmissions)
+
+
+def _write_bus_trace(path: Path, transmissions: list[Any]) -> None:
+    """Every frame the wire carried, at its delivery instant (the bus's own view, as an analyser's)."""
+    import can
+
+    from host.logging.can_trace import CanTrace
+
+    trace = CanTrace(path)
+    try:
+        for tx in transmissions:
+            m = tx.msg
+            trace(can.Message(timestamp=tx.end, arbitration_id=m.arbitration_id, data=m.data, dlc=m.dlc,
+                              is_extended_id=m.is_extended_id, is_error_frame=m.is_error_frame,
+                              is_rx=tx.source != "host"))
+    finally:
+        trace.close()
+
+
+def host_timing(sc: Scenario | None) -> Any:
+    """The simulated host platform of a scenario: its [host] transmit delay and its host_stall faults."""
+    from bench.cosim import HostStall, HostTiming
+
+    if sc is None:
+        return HostTiming()
+    stalls = tuple(HostStall(f.start_s, float(f.duration_s or 0.0))
+                   for f in sc.faults if f.type == "host_stall")
+    return HostTiming(sc.host_tx_delay_s, sc.host_tx_jitter_s, stalls)
+
+
+def _run_realtime(arm: ArmModel, sc: Scenario | None, folder: RunFolder,
+                  make_host: Callable[[Any, PoseSource], HostApp], linger_s: float,
+                  keep_transmissions: bool) -> _Ran:
+    """The host here on a real event loop, the bench in a child process on a ``unix:`` bus."""
+    if keep_transmissions:
+        raise UmarmError("keep_transmissions: only a virtual-time run sees the wire itself")
+    if sc is not None and any(f.type == "host_stall" for f in sc.faults):
+        raise UmarmError(f"{sc.name}: host_stall is a virtual-time fault (a real host stalls on its own)")
+    proto = load_protocol()
+    pose = PoseSource("udp://127.0.0.1:0")
+    host_bus = None
+    bus_dir = _bus_dir()
+    bench: _BenchProcess | None = None
+    report: dict[str, Any] = {}
+    host_cpu_s = wall_s = 0.0
+    try:
+        host_bus = open_bus(f"unix:{bus_dir}", proto.bitrate)
+        app = make_host(host_bus, pose)
         try:
-            if processes == 1:
-                bench = _BenchThread(runner)
-                sys.setswitchinterval(switch_interval_s)
-                bench.start()
-            else:
-                assert bus_dir is not None and isinstance(host_bus, UnixDatagramBus)
-                bench = _BenchProcess(arm_model, sc, bus_dir, pose.port)
-                bench.start()
-                if not host_bus.wait_for_peers(1, WAIT_FOR_HOST_S):
-                    raise UmarmError(f"bench process: no peer on unix:{bus_dir} after {WAIT_FOR_HOST_S:g} s")
+            bench = _BenchProcess(arm, sc, bus_dir, pose.port)
+            bench.start()
+            assert isinstance(host_bus, UnixDatagramBus)
+            if not host_bus.wait_for_peers(1, WAIT_FOR_HOST_S):
+                raise UmarmError(f"bench process: no peer on unix:{bus_dir} after {WAIT_FOR_HOST_S:g} s")
             host_cpu0, wall0 = time.thread_time(), time.monotonic()
             code = app.run()
             host_cpu_s, wall_s = time.thread_time() - host_cpu0, time.monotonic() - wall0
@@ -352,42 +405,19 @@ def run_system(
             if bench is not None:
                 bench.stop()
                 bench.join(timeout=10.0)
-            sys.setswitchinterval(old_switch)
-            if isinstance(bench, _BenchProcess):
                 with contextlib.suppress(UmarmError):  # no report: raised below, after the cleanup
                     report = bench.report()
-            elif bench is not None:
-                report = runner.report()
-                report["pacing"] = runner.pacing
-                report["pacing"]["thread_cpu_s"] = bench.cpu_s
-            bench_path = folder.root / "bench_report.json"
             if report:
-                try:
-                    write_summary(bench_path, report)
-                except OSError as exc:
-                    print(f"umarm system: cannot write {bench_path}: {exc}", file=sys.stderr)
+                _write_bench_report(folder, report)
     finally:
-        for closer in (host_bus, bench_bus):
-            if closer is not None:
-                closer.shutdown()
-        if sender is not None:
-            sender.close()
+        if host_bus is not None:
+            host_bus.shutdown()
         pose.close()
-        if bus_dir is not None:
-            shutil.rmtree(bus_dir, ignore_errors=True)
+        shutil.rmtree(bus_dir, ignore_errors=True)
     if bench is not None and bench.error is not None:
-        kind = "thread" if processes == 1 else "process"
-        raise UmarmError(f"bench {kind} failed: {type(bench.error).__name__}: {bench.error}") from bench.error
-
-    summary = json.loads(folder.summary.read_text(encoding="utf-8"))
-    summary["system"] = system_figures(cycle_times, report)
-    summary["system"]["host_thread_cpu_s"] = host_cpu_s
-    summary["system"]["host_wall_s"] = wall_s
-    summary["system"]["processes"] = processes
-    write_summary(folder.summary, summary)
-    rrd = folder.recording if folder.recording.exists() else None
-    assert app.trace is not None  # HostApp keeps a trace whenever it has a run folder
-    return SystemRun(code, folder.root, summary, app.trace.path, rrd, folder.state_log, bench_path)
+        err = bench.error
+        raise UmarmError(f"bench process failed: {type(err).__name__}: {err}") from err
+    return _Ran(code, report, {"wall_time_s": wall_s, "host_thread_cpu_s": host_cpu_s, "processes": 2})
 
 
 def _bus_dir() -> Path:
@@ -405,7 +435,7 @@ def system_figures(cycle_times: list[float], bench_report: dict[str, Any]) -> di
     span = cycle_times[-1] - cycle_times[0] if n > 1 else 0.0
     wire = bench_report["wire"]
     return {
-        "loop_rate_hz": (n - 1) / span if span > 0 else None,
+        "loop_rate_hz": round((n - 1) / span, 3) if span > 0 else None,
         "control_cycles": n,
         "bus_load": wire["load"],
         "bus_stuffing": wire["stuffing"],

@@ -133,6 +133,7 @@ class Wire:
         self.now = float(start_time)
         self.busy_s = 0.0
         self.frames = 0
+        self.carried = 0  # every frame transmitted since construction (not reset with the statistics)
         self.tx_overflow: dict[str, int] = {}
         self._latencies: dict[str, array] = {}
 
@@ -168,6 +169,10 @@ class Wire:
 
     def queued_by(self, source: str) -> int:
         return self._queued.get(source, 0)
+
+    def pending(self) -> int:
+        """Frames queued or on the wire, not delivered yet."""
+        return sum(self._queued.values()) + (self._in_flight is not None)
 
     def next_event(self) -> float | None:
         """Earliest time at which ``advance`` would change something (a delivery or an arbitration)."""
@@ -216,6 +221,7 @@ class Wire:
 
     def _record(self, tx: Transmission) -> None:
         self.frames += 1
+        self.carried += 1
         self.busy_s += tx.end - tx.start
         lat = self._latencies.get(tx.name)
         if lat is None:

@@ -33,9 +33,10 @@ from host.model import ArmModel
 from host.tasks.spec import Task, parse_task, resolve_task_path
 
 METHODS = ("iterative", "global")
-# The bench shares the host's process (and GIL) and, here, two cores with other work: a bench step that
-# lags 50 ms must not read as three lost status frames. The supervision itself is tested elsewhere.
-LOST_AFTER_CYCLES = 30
+# Real time only: host and bench share two cores with other work (and, for the global baseline, with its
+# DE worker), and a bench step that lags 50 ms must not read as three lost status frames. Virtual time
+# keeps the deployed supervision. The supervision itself is tested by the HIL suite.
+REALTIME_LOST_AFTER_CYCLES = 30
 
 Progress = Callable[[str, float, float], None]  # (method, task seconds done, task seconds in all)
 
@@ -119,22 +120,29 @@ class MethodRun:
 
 def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: Progress | None = None,
                solver: SolverConfig | None = None, rate_hz: float = 150.0,
-               processes: int | None = None) -> MethodRun:
+               clock: str = "realtime") -> MethodRun:
     """One whole-system run of ``task`` with the given compliance update; run folder ``run_dir``.
-    ``processes`` None: ``bench.system.WHOLE_SYSTEM_PROCESSES`` (the bench in its own process)."""
-    from bench.system import WHOLE_SYSTEM_PROCESSES, run_system  # MuJoCo and the bench load only now
+
+    ``clock`` "realtime" (default): the bench in its own process on the wall clock. "virtual": lock-step
+    (``bench.cosim``), the iterative method only -- the global baseline's update rate is its DE worker's
+    wall-clock solve time, which virtual time would not see."""
+    from bench.system import run_system  # MuJoCo and the bench load only now
 
     if method not in METHODS:
         raise UmarmError(f"method {method!r}: expected one of {', '.join(METHODS)}")
-    base = HostConfig()
-    cfg = replace(base, supervision=replace(base.supervision, lost_after_cycles=LOST_AFTER_CYCLES))
+    if clock == "virtual" and method == "global":
+        raise UmarmError("--clock virtual: the global baseline's update rate is its DE worker's wall-clock "
+                         "solve time; run it with --clock realtime (or --methods iterative)")
+    cfg = HostConfig()
+    if clock == "realtime":
+        cfg = replace(cfg, supervision=replace(cfg.supervision, lost_after_cycles=REALTIME_LOST_AFTER_CYCLES))
     strategy = GlobalDeCompliance(arm, solver).start() if method == "global" else None
     try:
         if strategy is not None:
             cfg = replace(cfg, controller=replace(cfg.controller, compliance_update=strategy))
         report = None if progress is None else (lambda done, total: progress(method, done, total))
         res = run_system(arm, task, out_dir=run_dir, rate_hz=rate_hz, progress=report, host_config=cfg,
-                         processes=processes or WHOLE_SYSTEM_PROCESSES)
+                         clock=clock)
     finally:
         if strategy is not None:
             strategy.close()
@@ -153,6 +161,8 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
     fig["deadline_misses"] = timing.get("deadline_misses")
     fig["bus_load"] = system.get("bus_load")
     fig["exit_code"] = res.exit_code
+    fig["clock"] = clock
+    fig["supervision_lost_after_cycles"] = cfg.supervision.lost_after_cycles
     fig["run_dir"] = str(res.run_dir)
     if strategy is not None:
         fig.update(strategy.stats.summary())
@@ -162,12 +172,12 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
 
 def run_figure8(arm: ArmModel, task: Task, out_dir: Path, methods: tuple[str, ...] = METHODS,
                 progress: Progress | None = None, solver: SolverConfig | None = None,
-                processes: int | None = None) -> dict[str, MethodRun]:
+                clock: str = "realtime") -> dict[str, MethodRun]:
     """Both methods one after the other (never at the same time: they would share the two cores).
     A run stopped by a signal (Ctrl-C) ends the benchmark: its figures are kept, the next is not started."""
     runs: dict[str, MethodRun] = {}
     for m in methods:
-        runs[m] = run_method(arm, task, m, out_dir / m, progress, solver, processes=processes)
+        runs[m] = run_method(arm, task, m, out_dir / m, progress, solver, clock=clock)
         if str(runs[m].summary.get("stop_cause") or "").endswith(" received"):
             break
     return runs

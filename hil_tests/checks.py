@@ -17,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from hil_tests import traces
+from bench import traces
 from hil_tests.harness import HilRun
 
 STOP_SAFE = 3  # host exit code of a safe stop on a fault (host/app.py)

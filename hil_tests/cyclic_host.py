@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
+from bench.traces import host_ids
 from dbc.names import NodeState
 from dbc.protocol import load_protocol
-from hil_tests.traces import host_ids
 from host.can_io import open_bus
 from plant.node_coupling import CyclicTargets
 

@@ -90,14 +90,14 @@ class HilRun:
 
     def host_frames(self) -> list[Any]:
         """The host's trace decoded through the DBC (``hil_tests.traces.TraceFrame``), cached."""
-        from hil_tests.traces import read_trace
+        from bench.traces import read_trace
 
         if "host" not in self._traces:
             self._traces["host"] = read_trace(self.host_dir / "can_trace.asc")
         return self._traces["host"]
 
     def bench_frames(self) -> list[Any]:
-        from hil_tests.traces import read_trace
+        from bench.traces import read_trace
 
         if "bench" not in self._traces:
             self._traces["bench"] = read_trace(self.bench_dir / "bench_trace.asc", error_frames_rx=False)
@@ -151,8 +151,8 @@ class HilRun:
         """(ok, why): host-received node frames == a contiguous run of bench-sent ones; host-sent frames
         all reached the bench. ``except_ids``: left out of the node-frame comparison (a babbling node's
         flood, which the transport may not carry whole; the test accounts for it separately)."""
+        from bench.traces import host_ids
         from dbc.protocol import load_protocol
-        from hil_tests.traces import host_ids
 
         bench = list(can.ASCReader(str(self.bench_dir / "bench_trace.asc")))
         host = list(can.ASCReader(str(self.host_dir / "can_trace.asc")))

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from bench import traces
 from dbc.names import EmcyErrorCode
-from hil_tests import checks, traces
+from hil_tests import checks
 from hil_tests.harness import HilRun, run_hil
 from hil_tests.netns import PrivateNetwork
 

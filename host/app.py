@@ -8,15 +8,24 @@ Phases:
  3. stop (task done, SIGINT/SIGTERM, lost node under go-safe, lost pose, NaN/inf, internal error):
     safe targets, HOST_ESTOP when it is a fault, NMT ENTER_SAFE to all, flush every log, summary.json.
 
+One asyncio program, one clock: the control cycle is a task on absolute deadlines (``host.scheduler``,
+timers on ``loop.time()``); CAN frames (python-can ``Notifier`` on the loop) and pose datagrams (a
+datagram endpoint) are handled by callbacks as they arrive; signals come through
+``loop.add_signal_handler``; start-up, supervision timeouts, stop ramps and logging run on the same
+loop. Every time the host reads is the loop's, so the same program runs in real time (``run``: a fresh
+``asyncio`` loop) and, unchanged, in virtual time (``run_async`` on the bench's lock-step loop, whose
+clock is the simulation's). CPU time is measured only when the caller hands in ``cpu_clock`` (it never
+decides anything).
+
 Exit codes: 0 task finished or stopped by a signal; 3 safe stop on a fault; 2 bad input or start-up
 failure (raised as UmarmError before the loop, printed by the CLI).
 """
 
 from __future__ import annotations
 
+import asyncio
 import signal
 import sys
-import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,7 +47,7 @@ from host.logging.summary import write_summary
 from host.metrics import RunMetrics
 from host.model.arm import ArmModel
 from host.pose_source import PoseSource
-from host.scheduler import Scheduler
+from host.scheduler import Scheduler, Tick
 from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
 from host.supervision import NodeSupervisor, state_name
 from host.tasks.reach import check_reachable
@@ -47,6 +56,7 @@ from host.tasks.spec import Task
 EXIT_OK = 0
 EXIT_SAFE_STOP = 3
 NMT_RETRY_S = 0.2
+SAFE_ANSWER_S = 0.05  # after ENTER_SAFE: SYNC on the cycle grid this long, so the nodes' answers are traced
 
 
 class StartupError(UmarmError):
@@ -83,9 +93,13 @@ class HostApp:
         duration_s: float | None = None,
         on_cycle: Callable[[HostApp], None] | None = None,
         install_signals: bool = True,
+        cpu_clock: Callable[[], int] | None = None,
     ) -> None:
         self.arm, self.task, self.cfg = arm, task, cfg
         self.rate_hz = rate_hz
+        self.cpu_clock = cpu_clock  # ns; measures the controller step (summary.json only), never decides
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.t_start = 0.0  # loop time at start: host time 0
         self.listen_only = listen_only
         self.duration_s = duration_s
         self.on_cycle = on_cycle
@@ -93,10 +107,12 @@ class HostApp:
         self.folder = run_folder
         self.sup = NodeSupervisor(cfg.supervision, period_s=1.0 / rate_hz)
         self.trace = CanTrace(run_folder.can_trace(cfg.logging.trace_format)) if run_folder else None
-        self.io = TxRx(bus, proto, self.sup, trace=self.trace, listen_only=listen_only)
+        self.io = TxRx(bus, proto, self.sup, trace=self.trace, listen_only=listen_only, clock=self.now)
         self.pose = pose
+        if pose is not None:
+            pose.clock = self.now
         self.controller = None if listen_only else Controller(arm, task, cfg.controller, rate_hz)
-        self.sched = Scheduler(rate_hz)
+        self.sched = Scheduler(rate_hz, spin_s=cfg.spin_s)
         self.metrics = RunMetrics()
         self.state_log = StateLog(run_folder.state_log) if run_folder and not listen_only else None
         self.recording = None
@@ -108,7 +124,7 @@ class HostApp:
         self.flags = _Flags()
         self.phase = "startup"
         self.stop: Stop | None = None
-        self.t_start_mono = 0.0
+        self.stop_at_s: float | None = None  # host time the stop was decided (the verdict's cycle)
         self.startup_s = 0.0
         self.p_cmd_pa = np.full(24, np.nan)
         self.run_cycles = 0
@@ -119,9 +135,21 @@ class HostApp:
         self._rejoining: dict[int, tuple[float, np.ndarray]] = {}  # pair -> (rejoin time, targets then)
         self.stop_sequence: dict[str, Any] | None = None  # the balanced stop, for the summary
 
+    # -- clock -------------------------------------------------------------------------------------
+    def now(self) -> float:
+        """Host time in seconds since the run started, on the event loop's clock (the one clock)."""
+        assert self._loop is not None, "the host's clock runs only inside run_async"
+        return self._loop.time() - self.t_start
+
+    async def _tick(self) -> Tick:
+        """The next deadline of the cycle grid, with every frame received by then handled."""
+        tick = await self.sched.wait()
+        self.io.catch_up()
+        return tick
+
     # -- events ------------------------------------------------------------------------------------
     def log_event(self, text: str, echo: bool = True) -> None:
-        line = f"{time.monotonic() - self.t_start_mono:10.3f} s  {text}"
+        line = f"{self.now():10.3f} s  {text}"
         self.flags.events.append(line)
         if self._events_fh is not None:
             self._events_fh.write(line + "\n")
@@ -134,23 +162,34 @@ class HostApp:
             node = f"VALVE_{ev.node:02d}" if ev.node else "-"
             self.log_event(f"{ev.kind:9s} {node}: {ev.detail}", echo=ev.kind in ("lost", "emcy", "recovered"))
 
-    def _signal(self, signum: int, _frame: Any) -> None:
+    def _signal(self, signum: int) -> None:
         self.flags.signal_name = signal.Signals(signum).name
 
     # -- main --------------------------------------------------------------------------------------
     def run(self) -> int:
+        """Run on a fresh real-time event loop; returns the exit code."""
+        return asyncio.run(self.run_async())
+
+    async def run_async(self) -> int:
+        """The host program on the running loop (real or virtual time); returns the exit code."""
+        loop = self._loop = asyncio.get_running_loop()
+        self.t_start = loop.time()
         old: dict[int, Any] = {}
-        if self.install_signals:
-            for s in (signal.SIGINT, signal.SIGTERM):
-                old[s] = signal.signal(s, self._signal)
-        self.t_start_mono = time.monotonic()
+        notifier = None
         try:
+            if self.install_signals:
+                for s in (signal.SIGINT, signal.SIGTERM):
+                    old[s] = signal.getsignal(s)
+                    loop.add_signal_handler(s, self._signal, s)
+            notifier = self.io.attach(loop)
+            if self.pose is not None:
+                await self.pose.attach(loop)
             try:
                 if self.listen_only:
-                    self.stop = self._listen()
-                elif self._startup():
+                    self.stop = await self._listen()
+                elif await self._startup():
                     self.phase = "run"
-                    self.stop = self._loop()
+                    self.stop = await self._run_loop()
                 else:
                     self.stop = Stop(f"{self.flags.signal_name} received during start-up", None, EXIT_OK)
             except UmarmError as exc:
@@ -158,44 +197,49 @@ class HostApp:
                     raise
                 # bad task for this pose, nodes or pose missing: safe the bus, then report (exit 2)
                 self.stop = Stop(f"start-up failed: {exc}", None, 2)
-                self._safe_stop()
+                self.stop_at_s = self.now()
+                await self._safe_stop()
                 raise
             except Exception as exc:  # internal error (or a bus failure mid-run): stop safely, log the cause
                 self.stop = Stop(
                     f"internal error: {type(exc).__name__}: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP
                 )
                 self.log_event("traceback:\n" + traceback.format_exc(), echo=False)
+            if self.stop is not None:
+                self.stop_at_s = self.now()
             if self.stop is not None and self.stop.exit_code != 2:
-                self._safe_stop()
+                await self._safe_stop()
             return self.stop.exit_code if self.stop else EXIT_OK
         finally:
+            if notifier is not None:
+                notifier.stop()
+            if self.pose is not None:
+                self.pose.detach()
             self._close()
             for s, h in old.items():
+                loop.remove_signal_handler(s)
                 signal.signal(s, h)
 
     # -- start-up ----------------------------------------------------------------------------------
-    def _startup(self) -> bool:
+    async def _startup(self) -> bool:
         """False when a signal asked to stop before the nodes and the pose were up."""
         sup, io = self.sup, self.io
         cfg = self.cfg
-        deadline = time.monotonic() + cfg.supervision.startup_timeout_s
-        pose_deadline = time.monotonic() + cfg.startup_pose_timeout_s
+        deadline = self.now() + cfg.supervision.startup_timeout_s
+        pose_deadline = self.now() + cfg.startup_pose_timeout_s
         last_start = -1e9
         all_nodes = len(cfg.supervision.nodes) == 24
         pending_nodes: list[int] = []
         self.sched.start()
         self.log_event(f"start-up: waiting for nodes {_ranges(cfg.supervision.nodes)} to be OPERATIONAL")
         while True:
-            tick = self.sched.wait()
-            io.poll()
-            if self.pose is not None:
-                self.pose.poll()
-            sup.end_cycle(time.monotonic(), running=False)
+            tick = await self._tick()
+            now = self.now()
+            sup.end_cycle(now, running=False)
             self._drain_supervisor_events()
             if self.flags.signal_name:
                 self.sched.done()
                 return False
-            now = time.monotonic()
             missing = sup.missing_required()
             if missing and now - last_start >= NMT_RETRY_S:
                 last_start = now
@@ -221,14 +265,14 @@ class HostApp:
                 )
             if not pose_ok and now > pose_deadline:
                 raise StartupError(
-                    f"no pose datagram on udp://{self.pose.address[0]}:{self.pose.address[1]} within "
+                    f"no pose datagram on {self.pose.describe()} within "
                     f"{cfg.startup_pose_timeout_s:g} s (bad datagrams: {self.pose.bad_datagrams}"
                     f"{'; ' + self.pose.last_error if self.pose.last_error else ''})"
                 )
         if self.pose is not None:
             origin = self.arm.tip_position(np.clip(self.pose.q, self.arm.q_min, self.arm.q_max))
             check_reachable(self.task, self.arm, origin)
-        self.startup_s = time.monotonic() - self.t_start_mono
+        self.startup_s = self.now()
         self.log_event(f"start-up complete in {self.startup_s:.2f} s; running task {self.task.name!r}")
         return True
 
@@ -242,19 +286,17 @@ class HostApp:
         q = self.pose.q if self.pose is not None else np.zeros(12)
         return Measurement(np.asarray(q, float), p)
 
-    def _loop(self) -> Stop:
+    async def _run_loop(self) -> Stop:
         assert self.controller is not None
         ctl, sup, io = self.controller, self.sup, self.io
-        self.sched = Scheduler(self.rate_hz)
+        self.sched = Scheduler(self.rate_hz, spin_s=self.cfg.spin_s)
         self.sched.start()
         duration = self.task.duration_s if self.duration_s is None else self.duration_s
+        cpu = self.cpu_clock
         while True:
-            tick = self.sched.wait()
+            tick = await self._tick()
             self._tick_cycle = tick.cycle
-            io.poll()
-            if self.pose is not None:
-                self.pose.poll()
-            verdict = sup.end_cycle(time.monotonic())
+            verdict = sup.end_cycle(self.now())
             self._drain_supervisor_events()
             if self.flags.signal_name:
                 return Stop(f"{self.flags.signal_name} received", None, EXIT_OK)
@@ -272,12 +314,13 @@ class HostApp:
             if tick.t_s >= duration:
                 return Stop(f"task {self.task.name!r} finished after {duration:g} s", None, EXIT_OK)
             meas = self._measurement()
-            t_step = time.perf_counter_ns()
+            t_step = cpu() if cpu is not None else 0
             try:
                 out = ctl.step(meas, tick.t_s)
             except ControllerFaultError as exc:
                 return Stop(f"controller fault: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP)
-            self.step_ns.append(time.perf_counter_ns() - t_step)
+            if cpu is not None:
+                self.step_ns.append(cpu() - t_step)
             if self.cfg.supervision.policy == "hold-others":
                 out.p_cmd = self._isolate_lost_pairs(out.p_cmd, tick.t_s)
             io.send_cycle(out.p_cmd / 1e3, tick.cycle, self._host_us())
@@ -356,16 +399,13 @@ class HostApp:
             self.recording.log(cycle, out, ref_frames, meas_frames, compute_us, lateness_us, meas.p)
 
     # -- listen-only -------------------------------------------------------------------------------
-    def _listen(self) -> Stop:
+    async def _listen(self) -> Stop:
         self.sched.start()
         duration = self.duration_s
         report_every = max(1, int(self.rate_hz))
         while True:
-            tick = self.sched.wait()
-            self.io.poll()
-            if self.pose is not None:
-                self.pose.poll()
-            self.sup.end_cycle(time.monotonic(), running=False)
+            tick = await self._tick()
+            self.sup.end_cycle(self.now(), running=False)
             self._drain_supervisor_events()
             self.sched.done()
             if tick.cycle % report_every == 0:
@@ -381,7 +421,7 @@ class HostApp:
                 return Stop(f"listen-only for {duration:g} s", None, EXIT_OK)
 
     # -- stop --------------------------------------------------------------------------------------
-    def _safe_stop(self) -> None:
+    async def _safe_stop(self) -> None:
         """Safe pressures, e-stop on faults, nodes to SAFE. Never raises (the logs must still flush)."""
         stop = self.stop
         assert stop is not None
@@ -397,28 +437,30 @@ class HostApp:
                 if self.sup.bus_fault():
                     self.log_event(f"{self.sup.bus_fault_cause()}: e-stop at once, no balanced stop")
                 else:
-                    self._balanced_stop()
+                    await self._balanced_stop()
             if stop.reason is not None:
-                io.estop(stop.reason, block=True)
+                await io.estop_spaced(stop.reason)
                 self.log_event(f"HOST_ESTOP sent, reason {stop.reason.name}")
-            io.send_cycle(safe, self.sched.next_cycle, self._host_us())
-            io.nmt(NmtCommand.ENTER_SAFE, 0, block=True)
+            safe_cycle = self.sched.next_cycle  # sent at once, ahead of that slot of the grid
+            io.send_cycle(safe, safe_cycle, self._host_us())
+            await io.nmt_spaced(NmtCommand.ENTER_SAFE, 0)
             self.log_event(
                 f"NMT ENTER_SAFE sent to all nodes; safe targets {self.cfg.controller.safe_kpa:g} kPa"
             )
-            # Let the nodes answer once more so the trace shows them entering SAFE.
-            t_end = time.monotonic() + 0.05
-            while time.monotonic() < t_end:
-                io.send_sync(self.sched.next_cycle, self._host_us())
-                time.sleep(0.01)
-                io.poll()
+            # Let the nodes answer for a few more cycles so the trace shows them entering SAFE.
+            t_end = self.now() + SAFE_ANSWER_S
+            while self.now() < t_end:
+                tick = await self._tick()
+                if tick.cycle > safe_cycle:
+                    io.send_sync(tick.cycle, self._host_us())
+                self.sched.done()
             self._drain_supervisor_events()
         except Exception as exc:  # the bus itself failed; nodes fall back on their watchdogs
             self.log_event(
                 f"safe stop could not reach the bus: {type(exc).__name__}: {exc}; node watchdogs will vent"
             )
 
-    def _balanced_stop(self) -> None:
+    async def _balanced_stop(self) -> None:
         """Before the e-stop (which vents every node that hears it): hold each pair with a lost node at
         its last commands for ``node_vent_s`` while every other pair ramps down together, then ramp the
         held pairs down too (host.stop_sequence). The first frames go out in the cycle that decided the
@@ -438,19 +480,18 @@ class HostApp:
                               "node_vent_s": sc.node_vent_s, "ramp_s": sc.stop_ramp_s, "duration_s": duration}
         self.log_event(f"balanced stop: pairs {self.stop_sequence['held_pairs']} held {sc.node_vent_s:g} s, "
                        f"every pair vented over {sc.stop_ramp_s:g} s, e-stop after {duration:g} s")
-        t0 = time.monotonic()
+        t0 = self.now()
         cycle = first
         while True:
-            t = time.monotonic() - t0
+            t = self.now() - t0
             p = balanced_targets(p_last, ctl.p_safe, pairs, t, sc.node_vent_s, sc.stop_ramp_s, ctl.p_lo,
                                  ctl.p_hi)
             io.send_cycle(p / 1e3, cycle, self._host_us())
             self.sched.done()
             if t >= duration:
                 break
-            cycle = self.sched.wait().cycle
-            io.poll()  # frames keep being traced
-            sup.end_cycle(time.monotonic(), running=False, latch=True)
+            cycle = (await self._tick()).cycle
+            sup.end_cycle(self.now(), running=False, latch=True)
             self._drain_supervisor_events()
             if sup.bus_fault():
                 self.stop_sequence["aborted_after_s"] = round(t, 4)
@@ -474,7 +515,7 @@ class HostApp:
             self._events_fh = None
 
     def _host_us(self) -> int:
-        return int((time.monotonic() - self.t_start_mono) * 1e6)
+        return int(self.now() * 1e6)
 
     def summary(self) -> dict[str, Any]:
         stop = self.stop
@@ -487,6 +528,8 @@ class HostApp:
             "exit_code": stop.exit_code if stop else None,
             "stop_cause": stop.cause if stop else None,
             "estop_reason": stop.reason.name if stop and stop.reason is not None else None,
+            "stop_at_s": self.stop_at_s,
+            "stop_cycle": self._tick_cycle if stop else None,
             "startup_s": self.startup_s,
             "timing": {
                 **self.sched.stats.summary(),
@@ -510,7 +553,8 @@ class HostApp:
             "pose": self.pose.stats() if self.pose is not None else None,
             "nodes": self.sup.table(),
             "events": self.flags.events[-200:],
-            "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes)},
+            "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes),
+                            "lost_after_cycles": self.cfg.supervision.lost_after_cycles},
             "stop_sequence": self.stop_sequence,
         }
 

@@ -8,7 +8,7 @@ real arm and to the emulated nodes on ``virtual`` or ``udp_multicast``. Every fr
 
 from __future__ import annotations
 
-import time
+import asyncio
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -79,7 +79,14 @@ def open_bus(text: str, bitrate: int | None = None) -> can.BusABC:
 
 
 class TxRx:
-    """Bus handle + protocol + supervisor. Call :meth:`poll` once per cycle, then the send methods."""
+    """Bus handle + protocol + supervisor.
+
+    Receive: on the host's event loop (:meth:`attach`) every frame is handled as it arrives, through
+    python-can's ``Notifier`` (``loop.add_reader`` on the bus's file descriptor where the interface has
+    one, else its reader thread hands frames to the loop); synchronous tools call :meth:`poll` instead.
+    Either way a frame is stamped with the host's clock on arrival (``clock``, seconds; the trace and
+    the supervisor see that one clock), checked, decoded and handed to the supervisor.
+    """
 
     def __init__(
         self,
@@ -88,15 +95,16 @@ class TxRx:
         supervisor: NodeSupervisor,
         trace: Callable[[can.Message], None] | None = None,
         listen_only: bool = False,
-        clock: Callable[[], float] = time.monotonic,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         self.bus = bus
         self.proto = proto
         self.sup = supervisor
         self.trace = trace
         self.listen_only = listen_only
-        self.clock = clock
+        self.clock: Callable[[], float] = clock or _loop_clock
         self.rx = proto.receiver()
+        self.polled = True  # until attach() finds a file descriptor: frames are read by poll()
         self._sync = proto.sender(SYNC)
         self._targets = proto.targets_sender()
         self._nmt = proto.sender(NMT)
@@ -118,38 +126,66 @@ class TxRx:
         self._host_ids = frozenset(proto.message(n).frame_id for n in host_msgs)
 
     # -- receive -----------------------------------------------------------------------------------
+    def attach(self, loop: asyncio.AbstractEventLoop) -> can.Notifier | None:
+        """Handle every frame on ``loop`` as it arrives; stop the returned notifier when done.
+
+        Only for a bus with a file descriptor (socketcan, udp_multicast, unix, the lock-step runner's):
+        the loop watches it itself. A bus without one (python-can's in-process ``virtual``) would need
+        python-can's reader thread, a third thread fighting the host and an in-process bench for the
+        GIL (the first control cycles then took 20 ms each); such a bus is drained with :meth:`poll` at
+        every cycle instead (:meth:`catch_up`), as every frame on it is already in memory.
+        """
+        try:
+            fd = self.bus.fileno()
+        except NotImplementedError:
+            fd = -1
+        self.polled = fd < 0
+        if self.polled:
+            return None
+        return can.Notifier(self.bus, [self.on_message], timeout=0.05, loop=loop)
+
+    def catch_up(self) -> None:
+        """Handle what a bus without a file descriptor holds (nothing to do for the others)."""
+        if self.polled:
+            self.poll()
+
     def poll(self, max_frames: int = 10_000) -> int:
-        """Drain every pending frame without blocking; returns how many arrived."""
+        """Drain every pending frame without blocking (tools without an event loop); how many arrived."""
         n = 0
-        bus, rx, sup, trace, host_ids = self.bus, self.rx, self.sup, self.trace, self._host_ids
         while n < max_frames:
-            msg = bus.recv(timeout=0.0)
+            msg = self.bus.recv(timeout=0.0)
             if msg is None:
                 break
             n += 1
-            if msg.arbitration_id in host_ids and (msg.arbitration_id, bytes(msg.data)) in self._recent_tx:
-                self.own_echoes += 1  # a transport echo of what we sent: already traced as Tx
-                continue
-            if trace is not None:
-                trace(msg)
-            frame = rx.receive(msg)
-            if frame is None:
-                continue
-            kind, nn, s = frame.kind, frame.node, frame.signals
-            if kind == "NODE_STATUS":
-                sup.on_status(
-                    nn, float(s["pressure"]) * 1e3, float(s["valve_cmd"]), int(s["state"]), bool(s["fault"])
-                )
-            elif kind == "NODE_HEARTBEAT":
-                sup.on_heartbeat(nn, int(s["state"]), int(s["fault_flags"]))
-            elif kind == "NODE_EMCY":
-                sup.on_emcy(nn, int(s["error_code"]), int(s["fault_flags"]))
-            else:
-                self.foreign_host_frames += 1
-        self.frames_rx += n
+            self.on_message(msg)
+        return n
+
+    def on_message(self, msg: can.Message) -> None:
+        """One received frame: echo filter, host-clock stamp, trace, checks, supervisor."""
+        self.frames_rx += 1
+        if msg.arbitration_id in self._host_ids and (msg.arbitration_id, bytes(msg.data)) in self._recent_tx:
+            self.own_echoes += 1  # a transport echo of what we sent: already traced as Tx
+            return
+        msg.timestamp = self.clock()
+        if self.trace is not None:
+            self.trace(msg)
+        rx = self.rx
+        frame = rx.receive(msg)
         if rx.rejected_total != self._rejected_total:
             self._attribute_rejections()
-        return n
+        if frame is None:
+            return
+        kind, nn, s, sup = frame.kind, frame.node, frame.signals, self.sup
+        if kind == "NODE_STATUS":
+            sup.on_status(
+                nn, float(s["pressure"]) * 1e3, float(s["valve_cmd"]), int(s["state"]), bool(s["fault"])
+            )
+        elif kind == "NODE_HEARTBEAT":
+            sup.on_heartbeat(nn, int(s["state"]), int(s["fault_flags"]))
+        elif kind == "NODE_EMCY":
+            sup.on_emcy(nn, int(s["error_code"]), int(s["fault_flags"]))
+        else:
+            self.foreign_host_frames += 1
 
     def _attribute_rejections(self) -> None:
         """Turn the receiver's new (message, reason) rejections into per-node E2E events."""
@@ -171,7 +207,6 @@ class TxRx:
     def _send(self, msg: can.Message) -> None:
         if self.listen_only:
             return
-        msg.timestamp = time.time()
         msg.is_rx = False
         try:
             self.bus.send(msg)
@@ -183,6 +218,7 @@ class TxRx:
         self.frames_tx += 1
         self._recent_tx.append((msg.arbitration_id, bytes(msg.data)))
         if self.trace is not None:
+            msg.timestamp = self.clock()  # after the send: a transport may stamp the frame itself
             self.trace(msg)
 
     def send_cycle(self, pressures_kpa: object, cycle: int, host_time_us: int) -> None:
@@ -194,28 +230,41 @@ class TxRx:
     def send_sync(self, cycle: int, host_time_us: int) -> None:
         self._send(self._sync.encode({"cycle": cycle & 0xFFFF, "host_time_us": host_time_us & 0xFFFFFFFF}))
 
-    def nmt(self, command: NmtCommand, node: int = 0, block: bool = False) -> bool:
-        """Send HOST_NMT unless one went out less than the DBC's minimum spacing ago (50 ms); with
-        ``block`` wait out the spacing instead of skipping (shutdown must not lose ENTER_SAFE)."""
-        if not self._spaced("_last_nmt", self._nmt_min_interval_s, block):
+    def nmt(self, command: NmtCommand, node: int = 0) -> bool:
+        """Send HOST_NMT unless one went out less than the DBC's minimum spacing ago (50 ms)."""
+        if self.nmt_wait_s() > 0:
             return False
+        self._last_nmt = self.clock()
         self._send(self._nmt.encode({"command": int(command), "node_id": int(node)}))
         return True
 
-    def estop(self, reason: EstopReason, block: bool = False) -> bool:
-        if not self._spaced("_last_estop", self._estop_min_interval_s, block):
+    def estop(self, reason: EstopReason) -> bool:
+        """Send HOST_ESTOP unless one went out less than the DBC's minimum spacing ago (20 ms)."""
+        if self.estop_wait_s() > 0:
             return False
+        self._last_estop = self.clock()
         self._send(self._estop.encode({"reason": int(reason)}))
         return True
 
-    def _spaced(self, attr: str, interval: float, block: bool) -> bool:
-        wait = getattr(self, attr) + interval - self.clock()
-        if wait > 0:
-            if not block:
-                return False
-            time.sleep(wait)
-        setattr(self, attr, self.clock())
-        return True
+    async def nmt_spaced(self, command: NmtCommand, node: int = 0) -> None:
+        """HOST_NMT after waiting out the spacing (shutdown must not lose ENTER_SAFE)."""
+        await asyncio.sleep(self.nmt_wait_s())
+        self.nmt(command, node)
+
+    async def estop_spaced(self, reason: EstopReason) -> None:
+        await asyncio.sleep(self.estop_wait_s())
+        self.estop(reason)
+
+    def nmt_wait_s(self) -> float:
+        return max(self._last_nmt + self._nmt_min_interval_s - self.clock(), 0.0)
+
+    def estop_wait_s(self) -> float:
+        return max(self._last_estop + self._estop_min_interval_s - self.clock(), 0.0)
 
     def rejected_by_reason(self) -> dict[str, int]:
         return self.rx.rejected_by_reason()
+
+
+def _loop_clock() -> float:
+    """The running event loop's clock (the host's one clock); tools without a loop pass their own."""
+    return asyncio.get_running_loop().time()

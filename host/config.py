@@ -28,6 +28,9 @@ class HostConfig:
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
     pose_timeout_s: float = 0.25
     startup_pose_timeout_s: float = 5.0
+    # Wake this long before each deadline and yield to the loop until it (real time only; host.scheduler):
+    # a bare loop timer wakes ~0.6 ms late because epoll counts in whole milliseconds.
+    spin_s: float = 0.001
     logging: LoggingConfig = field(default_factory=LoggingConfig)
     source: str = "(defaults)"
 
@@ -40,7 +43,7 @@ def load_host_config(path: str | Path | None) -> HostConfig:
 
 def parse_host_config(table: dict, source: str) -> HostConfig:
     top = Fields(table, source)
-    top.reject_unknown(["controller", "supervision", "pose", "logging"])
+    top.reject_unknown(["controller", "supervision", "pose", "timing", "logging"])
     ctl = parse_controller(top.sub("controller"))
     s = top.sub("supervision")
     s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s",
@@ -73,6 +76,8 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
     )
     pose = top.sub("pose")
     pose.reject_unknown(["timeout_s", "startup_timeout_s"])
+    timing = top.sub("timing")
+    timing.reject_unknown(["spin_s"])
     lg = top.sub("logging")
     lg.reject_unknown(["trace_format", "rrd", "rrd_every"])
     dl = LoggingConfig()
@@ -83,6 +88,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
         startup_pose_timeout_s=pose.number(
             "startup_timeout_s", HostConfig.startup_pose_timeout_s, lo=0.0, lo_open=True
         ),
+        spin_s=timing.number("spin_s", HostConfig.spin_s, lo=0.0, hi=0.005),
         logging=LoggingConfig(
             trace_format=lg.string("trace_format", dl.trace_format, choices=["asc", "blf"]),
             rrd=lg.boolean("rrd", dl.rrd),

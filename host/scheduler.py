@@ -1,4 +1,5 @@
-"""Absolute-deadline cycle scheduler: deadline k is t0 + k * period, whatever happened before.
+"""Absolute-deadline cycle scheduler on the event loop's clock: deadline k is t0 + k * period, whatever
+happened before.
 
 Why absolute deadlines: sleeping "period minus compute time" accumulates every wake-up error, so a
 150 Hz loop drifts against the nodes' 6.667 ms status period. Here a late cycle is counted (lateness,
@@ -6,12 +7,21 @@ miss) and the next deadline is still on the grid; cycles whose deadline already 
 period are skipped (counted as misses), never run back-to-back to catch up, because a burst of stale
 SYNC frames would be worse for the nodes than one missing.
 
-The clock and sleep are injectable so tests can drive the scheduler with a deterministic clock.
+Why the loop's clock (``loop.time()``) and a timer (``loop.call_at``) rather than ``time.sleep``: the
+host is one asyncio program; frames and pose datagrams are handled by callbacks on the same loop while
+the cycle task waits, and a loop whose clock is simulated (the bench's lock-step runner) then runs the
+very same host in virtual time. Nothing here reads ``time.*``.
+
+Why the spin (``spin_s``, real time only): epoll's timeout has a 1 ms granularity, so a bare
+``call_at`` wakes about 0.6 ms late (p50, DESIGN.md). The scheduler therefore wakes ``spin_s`` early
+and yields to the loop (``asyncio.sleep(0)``: frames arriving meanwhile are still handled) until the
+deadline. A clock that does not move while we yield is not the wall clock but a simulated one; there
+the scheduler waits for the deadline itself instead of spinning forever.
 """
 
 from __future__ import annotations
 
-import time
+import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -62,25 +72,26 @@ class TimingStats:
         }
 
 
+def to_ns(t_s: float) -> int:
+    return round(t_s * 1e9)
+
+
 class Scheduler:
-    """Yields :class:`Tick` at absolute deadlines; call :meth:`done` when a cycle's work is finished.
+    """Yields :class:`Tick` at absolute deadlines (``await wait()``); call :meth:`done` when a cycle's
+    work is finished. ``clock``: seconds, the running loop's ``time`` (default).
 
     A cycle misses its deadline when its work ends after the next deadline (it overran its slot).
     """
 
-    def __init__(
-        self,
-        rate_hz: float,
-        clock_ns: Callable[[], int] = time.monotonic_ns,
-        sleep_s: Callable[[float], None] = time.sleep,
-        spin_ns: int = 0,
-    ) -> None:
+    def __init__(self, rate_hz: float, clock: Callable[[], float] | None = None, spin_s: float = 0.0) -> None:
         if not (0.0 < rate_hz <= MAX_RATE_HZ):
             raise ValueError(f"rate {rate_hz} Hz outside (0, {MAX_RATE_HZ:g}]")
-        self.period_ns = round(1e9 / rate_hz)
-        self.clock_ns = clock_ns
-        self.sleep_s = sleep_s
-        self.spin_ns = spin_ns  # busy-wait the last spin_ns before a deadline (0: sleep only)
+        if spin_s < 0.0:
+            raise ValueError(f"spin {spin_s} s: expected >= 0")
+        self.rate_hz = float(rate_hz)
+        self.period_ns = round(1e9 / rate_hz)  # nominal; the grid itself is exact (grid_ns)
+        self._clock = clock
+        self.spin_ns = min(to_ns(spin_s), self.period_ns // 2)  # at fast rates at most half the period
         self.stats = TimingStats()
         self.t0_ns: int | None = None
         self._next = 0
@@ -94,34 +105,55 @@ class Scheduler:
     def period_s(self) -> float:
         return self.period_ns * 1e-9
 
+    def clock_ns(self) -> int:
+        clock = self._clock or asyncio.get_running_loop().time
+        return to_ns(clock())
+
+    def grid_ns(self, k: int) -> int:
+        """Deadline k relative to the start: k / rate exactly (to the ns), so 150 Hz is 150 Hz, not the
+        149.99999 Hz of a rounded period."""
+        return round(k * 1e9 / self.rate_hz)
+
     def start(self, t0_ns: int | None = None) -> None:
         self.t0_ns = self.clock_ns() if t0_ns is None else t0_ns
         self._next = 0
 
-    def wait(self) -> Tick:
-        """Sleep until the next deadline on the grid and return its tick."""
+    def next_deadline(self) -> tuple[int, int]:
+        """(cycle, deadline ns) of the next slot to run at the current time: skipped slots counted."""
         if self.t0_ns is None:
             self.start()
         assert self.t0_ns is not None
         now = self.clock_ns()
         k = self._next
-        deadline = self.t0_ns + k * self.period_ns
+        deadline = self.t0_ns + self.grid_ns(k)
         if now - deadline >= self.period_ns:
             # More than a whole period late: skip the stale slots and land on the latest one that started.
-            behind = (now - deadline) // self.period_ns
-            self.stats.skipped += int(behind)
-            self.stats.misses += int(behind)
-            k += int(behind)
-            deadline = self.t0_ns + k * self.period_ns
-        while True:
-            remaining = deadline - now
-            if remaining <= 0:
-                break
-            if remaining > self.spin_ns:
-                self.sleep_s((remaining - self.spin_ns) * 1e-9)
+            latest = int((now - self.t0_ns) * self.rate_hz // 1e9)
+            while self.t0_ns + self.grid_ns(latest) > now:  # float rounding at a slot boundary
+                latest -= 1
+            behind = latest - k
+            self.stats.skipped += behind
+            self.stats.misses += behind
+            k = latest
+            deadline = self.t0_ns + self.grid_ns(k)
+        return k, deadline
+
+    async def wait(self) -> Tick:
+        """Wait until the next deadline on the grid and return its tick."""
+        k, deadline = self.next_deadline()
+        now = self.clock_ns()
+        if deadline - now > self.spin_ns:
+            await _until(deadline - self.spin_ns)
             now = self.clock_ns()
+        while now < deadline:  # the last spin_ns: yield to the loop until the deadline
+            await asyncio.sleep(0)
+            moved = self.clock_ns()
+            if moved == now:  # a simulated clock: it only moves when the loop waits for a timer
+                await _until(deadline)
+                moved = self.clock_ns()
+            now = moved
         self._next = k + 1
-        tick = Tick(cycle=k, deadline_ns=deadline, wake_ns=now, t_s=k * self.period_ns * 1e-9)
+        tick = Tick(cycle=k, deadline_ns=deadline, wake_ns=now, t_s=self.grid_ns(k) * 1e-9)
         self._current = tick
         return tick
 
@@ -135,7 +167,23 @@ class Scheduler:
         self.stats.compute_ns.append(compute)
         self.stats.lateness_ns.append(tick.lateness_ns)
         self.stats.cycles += 1
-        if end > tick.deadline_ns + self.period_ns:
+        if end > self.t0_ns + self.grid_ns(tick.cycle + 1):  # ended after the next slot began
             self.stats.misses += 1
         self._current = None
         return compute
+
+
+async def _until(t_ns: int) -> None:
+    """Sleep on a loop timer until the loop's clock reads ``t_ns`` (absolute, not relative)."""
+    loop = asyncio.get_running_loop()
+    fut = loop.create_future()
+    handle = loop.call_at(t_ns * 1e-9, _wake, fut)
+    try:
+        await fut
+    finally:
+        handle.cancel()
+
+
+def _wake(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)

@@ -18,6 +18,11 @@ Peers are found by listing the directory when its mtime changes (checked at most
 ``REFRESH_S``) and at least every ``RELIST_S`` (directory mtimes can be coarser than the gap between
 two creations). A peer whose files vanish, or whose socket refuses a frame, is dropped; shutdown
 closes every socket and removes this instance's files.
+
+``fileno()`` is an epoll descriptor over every inbox, readable whenever one of them holds a frame, so
+python-can's ``Notifier`` with an asyncio loop watches the bus with ``loop.add_reader`` in the loop's
+own thread instead of starting a reader thread. The peer bookkeeping is guarded by a lock all the same:
+a reader thread (a ``Notifier`` without a loop) and a sender must not open one inbox twice.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import os
 import secrets
 import select
 import socket
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -69,6 +75,8 @@ class UnixDatagramBus(can.BusABC):
         except OSError as exc:
             self._sock.close()
             raise can.CanInitializationError(f"unix bus: cannot bind {self._path}: {exc}") from None
+        self._epoll = select.epoll()  # fileno(): readable when any inbox holds a frame
+        self._lock = threading.RLock()
         self._inboxes: dict[str, socket.socket] = {}  # peer id -> our socket connected to its .s
         self._targets: dict[str, str] = {}  # peer id -> its inbox path for our frames
         self._dead: set[str] = set()  # file names that refused us; skipped until they vanish
@@ -81,6 +89,10 @@ class UnixDatagramBus(can.BusABC):
 
     # -- peers -------------------------------------------------------------------------------------
     def _refresh(self, force: bool = False) -> None:
+        with self._lock:
+            self._refresh_locked(force)
+
+    def _refresh_locked(self, force: bool) -> None:
         now = time.monotonic()
         if not force and now - self._checked < REFRESH_S:
             return
@@ -127,9 +139,12 @@ class UnixDatagramBus(can.BusABC):
             self._dead.add(f"{peer}.s")
             return
         self._inboxes[peer] = sock
+        self._epoll.register(sock.fileno(), select.EPOLLIN)
 
     def _close_inbox(self, peer: str) -> None:
         sock = self._inboxes.pop(peer)
+        with contextlib.suppress(OSError, ValueError):
+            self._epoll.unregister(sock.fileno())
         sock.close()
         with contextlib.suppress(OSError):
             (self.dir / f"{self.me}.{peer}.i").unlink()
@@ -156,6 +171,9 @@ class UnixDatagramBus(can.BusABC):
         return sorted(self._targets)
 
     # -- python-can ---------------------------------------------------------------------------------
+    def fileno(self) -> int:
+        return self._epoll.fileno()
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send to every peer's inbox; a peer that is gone is dropped, one that is full loses the frame.
 
@@ -173,14 +191,16 @@ class UnixDatagramBus(can.BusABC):
             except BlockingIOError:
                 self.tx_dropped += 1
             except OSError:  # gone (ENOENT), refused (ECONNREFUSED, EPERM): drop the peer
-                self._targets.pop(peer, None)
-                self._dead.add(os.path.basename(path))
-                if peer in self._inboxes:
-                    self._close_inbox(peer)
+                with self._lock:
+                    self._targets.pop(peer, None)
+                    self._dead.add(os.path.basename(path))
+                    if peer in self._inboxes:
+                        self._close_inbox(peer)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._refresh()
-        socks = list(self._inboxes.values())
+        with self._lock:
+            socks = list(self._inboxes.values())
         n = len(socks)
         for k in range(n):  # drain without a select first: the common case is a queue with frames
             sock = socks[(self._rr + k) % n]
@@ -216,8 +236,10 @@ class UnixDatagramBus(can.BusABC):
         if self._closed:
             return
         self._closed = True
-        for peer in list(self._inboxes):
-            self._close_inbox(peer)
+        with self._lock:
+            for peer in list(self._inboxes):
+                self._close_inbox(peer)
+        self._epoll.close()
         self._sock.close()
         with contextlib.suppress(OSError):
             self._path.unlink()

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from host.errors import ConfigError
 
 DEFAULT_PATH = Path(__file__).with_name("node_params.toml")
@@ -167,6 +169,15 @@ class NodeConfig:
         _validate_node_limits(self, pairs, source, names)
         return replace(self, node_limits_kpa=pairs, node_limits_source=source,
                        node_limit_fields=tuple((str(a), str(b)) for a, b in names))
+
+    def with_run_seed(self, seed: int) -> NodeConfig:
+        """A copy whose random sources (clock drift and phase, sensor offsets and noise) are drawn from
+        the file's seeds combined with a run's ``seed`` (a scenario's): one seed decides a whole run."""
+        def mix(base: int) -> int:
+            return int(np.random.SeedSequence([base, seed]).generate_state(1)[0])
+
+        return replace(self, clock=replace(self.clock, seed=mix(self.clock.seed)),
+                       sensor=replace(self.sensor, seed=mix(self.sensor.seed)))
 
     def with_overrides(self, **sections: dict[str, Any]) -> NodeConfig:
         """A copy with some fields replaced, e.g. ``with_overrides(watchdog={"hold_after_s": 0.1})``.

@@ -57,7 +57,8 @@ def main() -> None:
         plant.set_ideal_pressures(target)
         rtf_ideal = _lockstep(plant.step, dt, args.seconds)
 
-        reader = PoseSource("udp://127.0.0.1:0")  # the host's pose source, as on the real arm
+        # the host's pose source, as on the real arm
+        reader = PoseSource("udp://127.0.0.1:0", clock=time.monotonic)
         with contextlib.closing(reader), MocapSender(port=reader.port) as sender:
             plant = ArmPlant(arm, timestep_s=dt)
             plant.set_ideal_pressures(target)

@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "figure8": ("tools.cmd_figure8", "figure-8 with compliance switching (paper Fig. 5): iterative vs DE"),
     "replay": ("tools.cmd_replay", "replay a CAN trace's pressure targets into the plant (paper Fig. 7)"),
     "compare": ("tools.cmd_compare", "compare two run folders' metrics side by side, with differences"),
+    "hil": ("tools.cmd_hil", "one HIL scenario (faults, task, expectations) in virtual or real time"),
 }
 
 

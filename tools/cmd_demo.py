@@ -1,14 +1,18 @@
 """``umarm demo``: the README's main job -- the whole system running the paper's figure-8.
 
-    umarm demo [--cycles 3] [--period S] [--arm baseline] [--out DIR] [--json] [--processes 1|2]
+    umarm demo [--cycles 3] [--period S] [--arm baseline] [--out DIR] [--json] [--clock virtual|realtime]
 
 The real host program (``HostApp``, what ``umarm host`` runs) drives the emulated arm (MuJoCo plant, 24
-valve-node firmwares, mocap emulation, CAN wire timing model) in a child process on a ``unix:`` bus
-(``--processes 1``: in a thread, one process, python-can's ``virtual`` bus; ``bench.system.run_system``,
-docs/bench.md has the loop rates of both): the shipped ``figure8`` task with the compliance profile switching
-every half-loop, ``--cycles``/``--period`` overriding the task file. A progress bar goes to stderr; the
-run folder gets the CAN trace, the rerun ``.rrd``, PNG plots (tip path vs target, compliance error,
-energy, pressures) and ``summary.json`` (the host's summary plus ``system`` and ``demo`` sections).
+valve-node firmwares, mocap emulation, CAN wire timing model) through ``bench.system.run_system``: the
+shipped ``figure8`` task with the compliance profile switching every half-loop, ``--cycles``/``--period``
+overriding the task file. ``--clock virtual`` (the default) runs both in lock-step virtual time: the
+deployed host at exactly 150 Hz with its deployed supervision (a node is lost after 3 silent cycles),
+deterministic, on any machine however busy. ``--clock realtime`` runs the bench in a child process on a
+``unix:`` bus against the host on the wall clock -- real transport and wake-up latency, and on a shared
+machine real stalls, so its supervision tolerance is relaxed to ``REALTIME_LOST_AFTER_CYCLES`` (printed
+with the result). A progress bar goes to stderr; the run folder gets the CAN trace, the rerun ``.rrd``,
+PNG plots (tip path vs target, compliance error, energy, pressures) and ``summary.json`` (the host's
+summary plus ``system`` and ``demo`` sections).
 
 Exit code: the host's (0 task finished; 3 it stopped safely on a fault -- the summary says why).
 """
@@ -24,11 +28,12 @@ from pathlib import Path
 from typing import Any
 
 DEMO_KEYS = ("run_dir", "trace", "rrd", "position_rmse_mm", "compliance_error", "energy_J_mean",
-             "loop_rate_hz", "deadline_misses", "bus_load")
-# Supervision tolerance in the demo (100 ms at 150 Hz): host and bench share one process and the GIL
-# (together ~0.75 of a core, docs/bench.md), and on a busy machine the bench thread stalls for tens of
-# ms, which is not a lost valve. The real arm and the HIL suite keep their own settings.
-DEMO_LOST_AFTER_CYCLES = 15
+             "loop_rate_hz", "deadline_misses", "bus_load", "clock", "supervision_lost_after_cycles",
+             "sim_speed")
+# Supervision tolerance of a real-time demo (100 ms at 150 Hz): host and bench share a 2-core machine with
+# whatever else runs on it, and a stall of tens of ms there is not a lost valve. Virtual time, the real arm
+# and the HIL suite keep the deployed 3 cycles.
+REALTIME_LOST_AFTER_CYCLES = 15
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,9 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="RUN_DIR", help="run folder (default: runs/demo-<UTC time>)")
     parser.add_argument("--json", action="store_true",
                         help=f"print only the summary as one JSON object ({', '.join(DEMO_KEYS)})")
-    parser.add_argument("--processes", type=int, choices=(1, 2), default=None,
-                        help="1: the bench in a thread of this process (virtual bus); 2: in a child process "
-                             "on a unix: bus (default: bench.system.WHOLE_SYSTEM_PROCESSES)")
+    parser.add_argument("--clock", choices=("virtual", "realtime"), default="virtual",
+                        help="virtual: lock-step, the deployed 150 Hz and supervision, deterministic "
+                             "(default); realtime: the bench in a child process on the wall clock")
 
 
 class ProgressBar:
@@ -77,7 +82,7 @@ class ProgressBar:
             self.stream.flush()
 
 
-def demo_summary(run: Any, tracking_from_s: float) -> dict[str, Any]:
+def demo_summary(run: Any, tracking_from_s: float, lost_after_cycles: int) -> dict[str, Any]:
     """The demo's figures (exactly ``DEMO_KEYS``) from a ``bench.system.SystemRun``.
 
     Tip RMSE, compliance error and energy are taken over the tracking phase (t >= ``tracking_from_s``,
@@ -94,6 +99,7 @@ def demo_summary(run: Any, tracking_from_s: float) -> dict[str, Any]:
         fig = figures(read_series(run.state_log), tracking_from_s)
     except UmarmError:
         fig = whole
+    sim = system.get("bench_sim_time_s")
     return {
         "run_dir": str(run.run_dir),
         "trace": str(run.trace),
@@ -104,6 +110,10 @@ def demo_summary(run: Any, tracking_from_s: float) -> dict[str, Any]:
         "loop_rate_hz": system["loop_rate_hz"],
         "deadline_misses": timing["deadline_misses"],
         "bus_load": system["bus_load"],
+        "clock": run.clock,
+        "supervision_lost_after_cycles": lost_after_cycles,
+        # simulated seconds per wall second (virtual time; real time is 1 by definition)
+        "sim_speed": round(sim / run.wall_time_s, 3) if run.clock == "virtual" and run.wall_time_s else 1.0,
     }
 
 
@@ -181,9 +191,10 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    import contextlib
     from dataclasses import replace
 
-    from bench.system import WHOLE_SYSTEM_PROCESSES, raised_priority, run_system
+    from bench.system import raised_priority, run_system
     from experiments.figure8 import figure8_task, tracking_start_s
     from host.config import HostConfig
     from host.errors import UmarmError
@@ -197,25 +208,27 @@ def run(args: argparse.Namespace) -> int:
         raise UmarmError(f"--period {args.period:g}: expected a positive number of seconds")
     task = figure8_task(args.cycles, args.period)
     arm = load_arm(args.arm)  # every input checked before the run folder exists
-    base = HostConfig()
-    cfg = replace(base, supervision=replace(base.supervision, lost_after_cycles=DEMO_LOST_AFTER_CYCLES))
+    cfg = HostConfig()
+    if args.clock == "realtime":
+        cfg = replace(cfg, supervision=replace(cfg.supervision, lost_after_cycles=REALTIME_LOST_AFTER_CYCLES))
+    lost_after = cfg.supervision.lost_after_cycles
     folder = RunFolder.create(args.out, command="demo")
     bar = ProgressBar(f"umarm demo: {task.name}")
     print(f"umarm demo: {args.cycles:g} figure-8 loop(s) of {task.trajectory.period_s:g} s on arm "
-          f"{args.arm!r}, {task.duration_s:g} s in all; run folder {folder.root}", file=sys.stderr)
+          f"{args.arm!r}, {task.duration_s:g} s in all, {args.clock} time; run folder {folder.root}",
+          file=sys.stderr)
+    nice = None
     try:
-        with raised_priority() as nice:
-            result = run_system(arm, task, folder.root, progress=bar, host_config=cfg,
-                                processes=args.processes or WHOLE_SYSTEM_PROCESSES)
+        with raised_priority() if args.clock == "realtime" else contextlib.nullcontext() as nice:
+            result = run_system(arm, task, folder.root, progress=bar, host_config=cfg, clock=args.clock)
     finally:
         bar.close()
     t_from = tracking_start_s(task)
-    summary = demo_summary(result, t_from)
+    summary = demo_summary(result, t_from, lost_after)
     plots = write_plots(result.state_log, result.run_dir)
     full = dict(result.summary)
     full["demo"] = {**summary, "plots": [str(p) for p in plots], "cycles": args.cycles,
-                    "period_s": task.trajectory.period_s, "figures_from_s": t_from,
-                    "supervision_lost_after_cycles": DEMO_LOST_AFTER_CYCLES, "nice": nice}
+                    "period_s": task.trajectory.period_s, "figures_from_s": t_from, "nice": nice}
     write_summary(result.run_dir / "summary.json", full)
     if args.json:
         print(json.dumps(summary))
@@ -229,7 +242,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"compliance error    {fmt(summary['compliance_error'], '.3f')}      (paper: 0.064)")
         print(f"mean system energy  {fmt(summary['energy_J_mean'], '.0f')} J     (paper: 287 J)")
         print(f"loop rate           {fmt(summary['loop_rate_hz'], '.1f')} Hz, deadline misses "
-              f"{summary['deadline_misses']}")
+              f"{summary['deadline_misses']} ({args.clock} time"
+              + (f", {summary['sim_speed']:.1f}x real time)" if args.clock == "virtual" else ")"))
+        deployed = HostConfig().supervision.lost_after_cycles
+        tolerance = "the deployed rule" if lost_after == deployed else (
+            f"relaxed for real time on a shared machine; deployed: {deployed}")
+        print(f"supervision         a node is lost after {lost_after} silent cycles ({tolerance})")
         load = summary["bus_load"]
         print(f"measured bus load   {fmt(None if load is None else load * 100, '.1f')} %")
         print(f"run folder          {result.run_dir} (trace, run.rrd, plots, summary.json)")

@@ -42,9 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"DE generations per solve (default {SolverConfig.de_maxiter})")
     parser.add_argument("--de-popsize", type=int, default=SolverConfig.de_popsize,
                         help=f"DE population multiplier, x12 members (default {SolverConfig.de_popsize})")
-    parser.add_argument("--processes", type=int, choices=(1, 2), default=None,
-                        help="1: the bench in a thread of the host's process; 2: in a child process on a "
-                             "unix: bus (default: bench.system.WHOLE_SYSTEM_PROCESSES)")
+    parser.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
+                        help="realtime: the bench in a child process on the wall clock (default: the DE "
+                             "baseline's update rate is wall-clock time); virtual: lock-step, iterative only")
     parser.add_argument("--out", help="run folder (default runs/figure8-<UTC time>)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--plot", metavar="DIR", help="write figure8.png here")
@@ -82,7 +82,10 @@ def run(args: argparse.Namespace) -> int:
     task = figure8_task(args.cycles, args.period, args.settle, args.lead_in)
     solver = SolverConfig(de_maxiter=args.de_maxiter, de_popsize=args.de_popsize)
     out_dir = RunFolder.create(args.out, command="figure8").root
-    runs = run_figure8(arm, task, out_dir, methods, _progress, solver, processes=args.processes)
+    if args.clock == "virtual" and "global" in methods:
+        raise UmarmError("--clock virtual: the global baseline's update rate is its DE worker's wall-clock "
+                         "solve time; use --clock realtime, or --methods iterative")
+    runs = run_figure8(arm, task, out_dir, methods, _progress, solver, clock=args.clock)
     complete = tuple(runs) == methods and all(
         r.exit_code == 0 and str(r.figures.get("stop_cause") or "").startswith("task ")
         for r in runs.values())
@@ -131,8 +134,11 @@ def _table(out: dict[str, Any], methods: tuple[str, ...]) -> str:
             ("control loop (Hz)", "loop_rate_hz", ".1f"),
             ("skipped control cycles", "skipped_cycles", "d"),
             ("host exit code", "exit_code", "d")]
+    first = out[methods[0]]
     lines = [f"figure-8 with compliance switching, arm {out['arm']}, {out['cycles']:g} cycles of "
-             f"{out['period_s']:g} s, figures over t >= {out['tracking_from_s']:g} s",
+             f"{out['period_s']:g} s, figures over t >= {out['tracking_from_s']:g} s; {first['clock']} time, "
+             f"a node lost after {first['supervision_lost_after_cycles']} silent cycles"
+             + (" (relaxed for real time; deployed: 3)" if first["clock"] == "realtime" else ""),
              f"{'metric':32s}" + "".join(f"{m:>12s}" for m in methods)
              + f"{'paper it.':>11s}{'paper gl.':>11s}"]
     for label, key, fmt in rows:

@@ -10,6 +10,7 @@ frame and reported as one line, exit code 2.
 from __future__ import annotations
 
 import argparse
+import time
 
 from host.scheduler import MAX_RATE_HZ
 
@@ -80,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
             folder,
             listen_only=args.listen_only,
             duration_s=args.duration,
+            cpu_clock=time.perf_counter_ns,
         )
         code = app.run()
         stop = app.stop

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     proto = load_protocol(args.dbc)
     bus = open_bus(args.bus, proto.bitrate)
     sup = NodeSupervisor(SupervisionConfig(), period_s=1.0 / proto.control_rate_hz)
-    io = TxRx(bus, proto, sup, listen_only=True)
+    io = TxRx(bus, proto, sup, listen_only=True, clock=time.monotonic)
     meter = RateMeter()
     tty = sys.stdout.isatty()
     t0 = time.monotonic()

@@ -2,22 +2,44 @@
 
 Both formats are read back by ``python -m can.player`` and by ``can.LogReader``, and decoded with
 cantools against dbc/umarm.dbc, so a run can be replayed onto a bus or analysed offline.
+
+One clock: every frame carries the host's time (seconds since the run started, on its event loop's
+clock), stamped on arrival and on send by ``host.can_io``; so a trace is monotonic and, in a lock-step
+run, a pure function of the run's inputs. The ASC header names the measurement start (``start``, the
+wall-clock time the run began) instead of the moment the file was opened and 1970 (what the frames'
+host time would otherwise turn into); ``trace_digest`` hashes the frames without those two header
+lines, the regression oracle of a deterministic run.
 """
 
 from __future__ import annotations
 
+import hashlib
+from datetime import datetime
 from pathlib import Path
 
 import can
 
+HEADER_PREFIXES = (b"date ", b"Begin Triggerblock")
+
+
+class _AscWriter(can.ASCWriter):
+    """python-can's ASC writer with the measurement start written where it writes wall-clock times."""
+
+    def __init__(self, path: str, start: datetime) -> None:
+        self._start = start
+        super().__init__(path)
+
+    def _format_header_datetime(self, dt: datetime) -> str:
+        return super()._format_header_datetime(self._start)
+
 
 class CanTrace:
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, start: datetime | None = None) -> None:
         self.path = path
         if path.suffix.lower() == ".blf":
             self._writer: can.Listener = can.BLFWriter(str(path))
         else:
-            self._writer = can.ASCWriter(str(path))
+            self._writer = _AscWriter(str(path), start or datetime.now())
         self.frames = 0
         self._closed = False
 
@@ -30,3 +52,13 @@ class CanTrace:
         if not self._closed:
             self._closed = True
             self._writer.stop()
+
+
+def trace_digest(path: Path) -> str:
+    """sha256 of a trace file without its measurement-start header lines (hex)."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for line in fh:
+            if not line.startswith(HEADER_PREFIXES):
+                h.update(line)
+    return h.hexdigest()

@@ -7,6 +7,7 @@ the umarm host -- that one runs against ``umarm bench`` in hil_tests/. Lock-step
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Iterator
 
 import can
@@ -32,7 +33,7 @@ def arm_model():
 @contextlib.contextmanager
 def _pose() -> Iterator[PoseSource]:
     """The host's pose source on a free loopback port."""
-    source = PoseSource("udp://127.0.0.1:0")
+    source = PoseSource("udp://127.0.0.1:0", clock=time.monotonic)
     try:
         yield source
     finally:

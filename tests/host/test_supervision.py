@@ -4,6 +4,7 @@ python-can virtual bus into the host's TxRx; and the pure per-cycle verdict logi
 from __future__ import annotations
 
 import itertools
+import time
 
 import can
 import pytest
@@ -48,7 +49,7 @@ def buses():
 
 def make(host_bus, policy: str = "go-safe", nodes=tuple(range(1, 25))):
     sup = NodeSupervisor(SupervisionConfig(nodes=tuple(nodes), policy=policy))
-    return sup, TxRx(host_bus, PROTO, sup)
+    return sup, TxRx(host_bus, PROTO, sup, clock=time.monotonic)  # a test without an event loop
 
 
 def test_silent_node_is_lost_after_exactly_three_cycles(buses) -> None:
@@ -149,9 +150,9 @@ def test_host_frames_are_encoded_through_the_dbc(buses) -> None:
 def test_listen_only_sends_nothing(buses) -> None:
     host_bus, node_bus = buses
     sup = NodeSupervisor(SupervisionConfig())
-    io = TxRx(host_bus, PROTO, sup, listen_only=True)
+    io = TxRx(host_bus, PROTO, sup, listen_only=True, clock=time.monotonic)
     io.send_cycle([100.0] * 24, 1, 1)
-    io.nmt(1, 0, block=True)
+    io.nmt(1, 0)
     assert node_bus.recv(timeout=0.05) is None
     assert io.frames_tx == 0
 

@@ -104,7 +104,7 @@ def _poll_until(source: PoseSource, seq: int, timeout_s: float = 1.0) -> None:
 
 
 def test_udp_loopback_to_the_host_pose_source_counts_gaps_and_stale_frames() -> None:
-    source = PoseSource("udp://127.0.0.1:0")
+    source = PoseSource("udp://127.0.0.1:0", clock=time.monotonic)
     try:
         with MocapSender(port=source.port) as sender:
             for seq in (0, 1, 4):  # 2 and 3 lost on the way ...

@@ -18,7 +18,7 @@ def test_plant_state_arrives_over_udp_with_the_configured_rate_and_latency(arm: 
     cfg = MocapConfig(rate_hz=100.0, latency_s=0.01, latency_jitter_s=0.0, noise_q_rad=0.0, noise_pos_m=0.0,
                       noise_rot_rad=0.0, dropout_prob=0.0)
     truth = {}
-    source = PoseSource("udp://127.0.0.1:0")
+    source = PoseSource("udp://127.0.0.1:0", clock=time.monotonic)
     frames = []
     try:
         with MocapSender(port=source.port) as sender:

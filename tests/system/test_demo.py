@@ -1,10 +1,10 @@
-"""``umarm demo`` end to end, shortened: the real host against the emulated arm in one process.
+"""``umarm demo`` end to end, shortened: the real host against the emulated arm, in virtual time.
 
-One run (module fixture, about 8 s of real time: 5 s settle + lead-in of the shipped task, then a quarter
-loop) is shared by the checks: the run folder's files, the trace readable by python-can and decodable
-with the DBC, the --json keys and values. The run may end in a safe stop (exit 3) when the shared
-machine stalls the bench for longer than the demo's supervision tolerance; the files must exist on that
-exit path too, and the summary must say why.
+One run (module fixture: 5 s settle + lead-in of the shipped task, then a quarter loop, lock-step) is
+shared by the checks: the run folder's files, the trace readable by python-can and decodable with the DBC,
+the --json keys and values. In virtual time the deployed host runs at exactly 150 Hz with its deployed
+supervision whatever else the machine does, so the run finishes (exit 0), every deadline is met and the
+figures are the same every time.
 """
 
 from __future__ import annotations
@@ -41,33 +41,31 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, dict, Path]:
 def test_json_has_exactly_the_documented_keys_with_sane_values(demo) -> None:
     code, js, out = demo
     summary = json.loads((out / "summary.json").read_text())
-    assert code in (0, 3), summary["stop_cause"]
-    if code == 3:
-        assert summary["stop_cause"] and summary["estop_reason"]
-    else:
-        assert "finished" in summary["stop_cause"]
+    assert code == 0, summary["stop_cause"]
+    assert "finished" in summary["stop_cause"]
     assert tuple(js) == DEMO_KEYS
     assert Path(js["run_dir"]) == out
     assert Path(js["trace"]).is_file() and Path(js["rrd"]).is_file()
     assert 0.0 < js["position_rmse_mm"] < 200.0
     assert 0.0 <= js["compliance_error"] < 10.0
     assert 10.0 < js["energy_J_mean"] < 2000.0
-    # the scheduler cannot run faster than its grid; it ran at all
-    assert 0.0 < js["loop_rate_hz"] <= 150.0 * 1.02
-    assert isinstance(js["deadline_misses"], int) and js["deadline_misses"] >= 0
+    # virtual time: the deployed rate and supervision, every deadline met by construction
+    assert js["clock"] == "virtual" and js["loop_rate_hz"] == 150.0 and js["deadline_misses"] == 0
+    assert js["supervision_lost_after_cycles"] == 3
+    assert js["sim_speed"] > 0.0
     # measured on the modelled wire: SYNC + 5 targets + 24 status per cycle is 46 % at full rate
-    assert 0.05 < js["bus_load"] < 0.55
+    assert 0.4 < js["bus_load"] < 0.55
     assert summary["demo"]["position_rmse_mm"] == js["position_rmse_mm"]
     # the figures cover the tracking phase (from the first full loop, 5 s in the shipped task), as
     # umarm figure8 and the paper's do -- not the settle and lead-in before it
     assert summary["demo"]["figures_from_s"] == 5.0
-    if code == 0:
-        import csv
+    import csv
 
-        with (out / "state.csv").open(newline="") as fh:
-            err = [float(r["tip_err_mm"]) for r in csv.DictReader(fh) if float(r["t_s"]) >= 5.0]
-        assert js["position_rmse_mm"] == pytest.approx(math.sqrt(sum(e * e for e in err) / len(err)))
-    assert summary["metrics"]["control_cycles"] > 100
+    with (out / "state.csv").open(newline="") as fh:
+        err = [float(r["tip_err_mm"]) for r in csv.DictReader(fh) if float(r["t_s"]) >= 5.0]
+    assert js["position_rmse_mm"] == pytest.approx(math.sqrt(sum(e * e for e in err) / len(err)))
+    # the task is 2 s settle + 3 s lead-in + a quarter of a 4 s loop = 6 s: exactly 900 cycles at 150 Hz
+    assert summary["metrics"]["control_cycles"] == 900
 
 
 def test_run_folder_holds_trace_recording_plots_and_reports(demo) -> None:

@@ -1,11 +1,11 @@
-"""``bench.system.run_system``: the unchanged host against the bench in one process, on its fault paths.
+"""``bench.system.run_system``: the unchanged host against the bench, on its fault paths, in both clocks.
 
 A bench-side fault (node 7 drops out) must be found by the host's own supervision and end in its safe
 stop; a task the arm cannot reach must fail at start-up with the host's summary and the bench's report
-both written -- with the bench in a thread (``processes=1``) and in a child process on a ``unix:`` bus
-(``processes=2``), which must also leave no child process and no socket directory behind. The
-supervision tolerance is the demo's (15 cycles) so a thread stalled on a shared
-machine is not mistaken for the fault under test.
+both written -- in virtual time (lock-step, one process) and in real time (the bench in a child process
+on a ``unix:`` bus), which must also leave no child process and no socket directory behind. Virtual time
+runs the deployed supervision (3 cycles); the real-time runs use the demo's real-time tolerance (15
+cycles) so a process stalled on a shared machine is not mistaken for the fault under test.
 """
 
 from __future__ import annotations
@@ -25,10 +25,15 @@ from bench.system import run_system
 from host.config import HostConfig
 from host.errors import ConfigError, UmarmError
 from host.tasks import parse_task
-from tools.cmd_demo import DEMO_LOST_AFTER_CYCLES
+from tools.cmd_demo import REALTIME_LOST_AFTER_CYCLES
 
 BASE = HostConfig()
-CFG = replace(BASE, supervision=replace(BASE.supervision, lost_after_cycles=DEMO_LOST_AFTER_CYCLES))
+REALTIME_CFG = replace(BASE, supervision=replace(BASE.supervision,
+                                                 lost_after_cycles=REALTIME_LOST_AFTER_CYCLES))
+
+
+def cfg_for(clock: str) -> HostConfig:
+    return BASE if clock == "virtual" else REALTIME_CFG
 HOLD = parse_task({"trajectory": {"kind": "hold", "duration_s": 3.0}}, "hold.toml")
 
 
@@ -41,9 +46,9 @@ def _children() -> set[int]:
     return kids
 
 
-@pytest.fixture(params=[1, 2], ids=["thread", "process"])
-def processes(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
-    """Run the test in both modes; afterwards no new child process and no socket directory remain."""
+@pytest.fixture(params=["virtual", "realtime"])
+def clock(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    """Run the test in both clocks; afterwards no new child process and no socket directory remain."""
     tmp = Path(tempfile.mkdtemp(prefix="umt-", dir="/tmp"))  # short: the bus's socket paths live here
     monkeypatch.setattr(tempfile, "tempdir", str(tmp))  # where run_system makes its unix: bus directory
     before = _children()
@@ -55,13 +60,13 @@ def processes(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def test_a_node_dropping_out_on_the_bench_ends_in_the_hosts_safe_stop(tmp_path: Path, processes: int) -> None:
+def test_a_node_dropping_out_on_the_bench_ends_in_the_hosts_safe_stop(tmp_path: Path, clock: str) -> None:
     sc = parse_scenario({"scenario": {"name": "node 7 drops out"},
                          "faults": [{"type": "node_dropout", "start_s": 1.0, "nodes": [7]}]}, "<test>")
-    run = run_system("baseline", HOLD, tmp_path / "run", scenario=sc, host_config=CFG, linger_s=0.7,
-                     processes=processes)
+    run = run_system("baseline", HOLD, tmp_path / "run", scenario=sc, host_config=cfg_for(clock),
+                     linger_s=0.7, clock=clock)
     s = run.summary
-    assert s["system"]["processes"] == processes
+    assert s["system"]["clock"] == clock
     assert run.exit_code == 3, s["stop_cause"]
     assert "VALVE_07" in s["stop_cause"] and s["estop_reason"] == "COMM_LOSS"
     # about 1 s of control at 150 Hz before the fault (bench time starts at the host's first frame,
@@ -76,13 +81,12 @@ def test_a_node_dropping_out_on_the_bench_ends_in_the_hosts_safe_stop(tmp_path: 
     assert s["system"]["bus_load"] == bench["wire"]["load"]
 
 
-def test_startup_failure_still_writes_the_summary_and_the_bench_report(tmp_path: Path,
-                                                                      processes: int) -> None:
+def test_startup_failure_still_writes_the_summary_and_the_bench_report(tmp_path: Path, clock: str) -> None:
     far = parse_task({"trajectory": {"kind": "hold", "duration_s": 2.0, "offset_m": [0.5, 0.0, 0.0]}},
                      "far.toml")
     out = tmp_path / "run"
     with pytest.raises(ConfigError, match=r"far\.toml"):
-        run_system("baseline", far, out, host_config=CFG, processes=processes)
+        run_system("baseline", far, out, host_config=cfg_for(clock), clock=clock)
     s = json.loads((out / "summary.json").read_text())
     assert s["exit_code"] == 2 and s["metrics"]["control_cycles"] == 0
     bench = json.loads((out / "bench_report.json").read_text())
@@ -97,6 +101,6 @@ def test_bad_inputs_fail_before_anything_runs(tmp_path: Path) -> None:
         run_system("baseline", tmp_path / "nope-task.toml", tmp_path / "b")
     with pytest.raises(UmarmError, match="control rate 0 Hz"):
         run_system("baseline", HOLD, tmp_path / "c", rate_hz=0.0)
-    with pytest.raises(UmarmError, match="processes 3: expected 1"):
-        run_system("baseline", HOLD, tmp_path / "d", processes=3)
+    with pytest.raises(UmarmError, match="clock 'wall': expected one of virtual, realtime"):
+        run_system("baseline", HOLD, tmp_path / "d", clock="wall")
     assert not any((tmp_path / n).exists() for n in "abcd")

@@ -1,4 +1,4 @@
-"""Reading a HIL run's CAN traces back through the DBC: what the safety checks look at.
+"""Reading CAN traces back through the DBC: what the HIL checks and ``umarm hil`` look at.
 
 Every frame is decoded by cantools from ``dbc/umarm.dbc`` (``dbc.protocol``); node frames in the host's
 trace also pass the same checking receiver the host uses (CRC, alive counter, ranges), so "the measured

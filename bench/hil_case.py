@@ -1,0 +1,174 @@
+"""A scenario file as a complete HIL test case: the host side (``[hil]``) and what must hold (``[expect]``).
+
+Why in the scenario file: a CANoe test module or a SIL Kit scenario is one artefact a reviewer reads --
+the faults, the task the host runs meanwhile and the verdicts -- and ``umarm hil FILE`` runs it. So::
+
+    [hil]
+    task = "hold"                  # a shipped task name, a path relative to this file, or [hil.task]
+    duration_s = 4.0               # the host's run (default: the task's length)
+    linger_s = 1.0                 # the bench runs on after the host stopped (watchdogs, venting)
+    arm = "baseline"
+    rate_hz = 150.0
+    [hil.host]                     # optional host configuration, the host.toml layout ([supervision] ...)
+
+    [expect]
+    exit_code = 3
+    stop_cause_contains = "VALVE_07"
+    estop_reason = "COMM_LOSS"     # or "none"
+    detect_cycles_min = 3          # of faults[detect_fault] (default 0): cycles from its start to the stop
+    detect_cycles_max = 4
+    lost_nodes = [7]               # exactly the nodes the host marked lost
+    tip_rmse_mm_max = 15.0
+    deadline_misses = 0
+    limit_violations = 0           # checked in every case unless given (no pressure beyond its limits)
+    frames_unaccounted = 0         # likewise (nothing lost without being counted)
+
+Every field is checked at load (the file, the field, the value and what was expected). ``result``
+computes the figures ``umarm hil --json`` prints from a finished run and ``check`` evaluates the
+expectations on them; both are pure functions of the run folder and the run's reports.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.scenario import Scenario
+from host.config import HostConfig, parse_host_config
+from host.errors import ConfigError
+from host.fields import Fields
+from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
+
+DEFAULT_TASK = {"task": {"name": "hil-hold"}, "trajectory": {"kind": "hold", "duration_s": 4.0}}
+ALWAYS = {"limit_violations": 0, "frames_unaccounted": 0}  # safety invariants of every case
+
+
+@dataclass(frozen=True)
+class HilCase:
+    task: Task
+    duration_s: float | None = None
+    linger_s: float = 1.0
+    arm: str = "baseline"
+    rate_hz: float = 150.0
+    host_config: HostConfig = field(default_factory=HostConfig)
+    expect: dict[str, Any] = field(default_factory=dict)
+    detect_fault: int = 0
+
+
+_EXPECT: dict[str, tuple[type, ...]] = {
+    "exit_code": (int,), "stop_cause_contains": (str,), "estop_reason": (str,),
+    "detect_cycles_min": (int, float), "detect_cycles_max": (int, float), "detect_fault": (int,),
+    "lost_nodes": (list,), "tip_rmse_mm_max": (int, float), "deadline_misses": (int,),
+    "limit_violations": (int,), "frames_unaccounted": (int,),
+}
+
+
+def parse_case(sc: Scenario, source: str) -> HilCase:
+    """The test case of a scenario (its [hil] and [expect]; defaults: a 4 s posture hold)."""
+    hil = Fields(dict(sc.hil), source, "hil")
+    hil.reject_unknown(["task", "duration_s", "linger_s", "arm", "rate_hz", "host"])
+    base = Path(source).parent
+    raw_task = hil.table.get("task")
+    if raw_task is None:
+        task = parse_task(DEFAULT_TASK, f"{source} (default hold)")
+    elif isinstance(raw_task, dict):
+        task = parse_task(raw_task, f"{source} [hil.task]")
+    elif isinstance(raw_task, str):
+        near = base / raw_task
+        task = load_task(near if near.suffix == ".toml" and near.exists() else resolve_task_path(raw_task))
+    else:
+        raise hil.fail("task", raw_task, "a task name, a path or a [hil.task] table")
+    duration = hil.number("duration_s", default=0.0, lo=0.0) or None
+    host_cfg = parse_host_config(hil.sub("host").table, f"{source} [hil.host]")
+    exp = Fields(dict(sc.expect), source, "expect")
+    exp.reject_unknown(list(_EXPECT))
+    expect: dict[str, Any] = {}
+    for key, value in exp.table.items():
+        kinds = _EXPECT[key]
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            raise exp.fail(key, value, " or ".join(k.__name__ for k in kinds))
+        if key == "lost_nodes" and not all(isinstance(n, int) and 1 <= n <= 24 for n in value):
+            raise exp.fail(key, value, "a list of node numbers 1..24")
+        if key == "estop_reason" and value not in ("none", "UNSPECIFIED", "OPERATOR", "SUPERVISION",
+                                                   "HOST_FAULT", "COMM_LOSS"):
+            raise exp.fail(key, value, "an EstopReason name or \"none\"")
+        expect[key] = value
+    detect_fault = int(expect.pop("detect_fault", 0))
+    if ("detect_cycles_min" in expect or "detect_cycles_max" in expect) and not (
+            0 <= detect_fault < len(sc.faults)):
+        raise ConfigError(f"{source}: expect.detect_fault = {detect_fault}: the scenario has "
+                          f"{len(sc.faults)} fault(s) to detect")
+    linger = hil.number("linger_s", default=1.0, lo=0.0, hi=10.0)
+    return HilCase(task=task, duration_s=duration, linger_s=linger,
+                   arm=hil.string("arm", default="baseline"),
+                   rate_hz=hil.number("rate_hz", default=150.0, lo=0.0, hi=1000.0, lo_open=True),
+                   host_config=host_cfg, expect={**ALWAYS, **expect}, detect_fault=detect_fault)
+
+
+# -- figures of a finished run ------------------------------------------------------------------------
+def limit_violations(frames: list[Any], lo: np.ndarray, hi: np.ndarray, true_violations: int) -> int:
+    """Samples beyond a muscle's limits: commanded (HOST_TARGETS the host sent), measured (status frames
+    it accepted) and true (the bench's chamber pressure, per plant step, counted by ``EmulatedArm``)."""
+    from dbc.names import slot_muscle
+
+    n = int(true_violations)
+    for f in frames:
+        if f.signals is None:
+            continue
+        if not f.rx and f.kind == "HOST_TARGETS":
+            for key, v in f.signals.items():
+                i = slot_muscle(f.name, key) if key.startswith("target_") else None
+                if i is not None and not lo[i] <= float(v) <= hi[i]:
+                    n += 1
+        elif f.rx and f.kind == "NODE_STATUS" and f.accepted and f.node:
+            v = float(f.signals["pressure"])
+            if not lo[f.node - 1] <= v <= hi[f.node - 1]:
+                n += 1
+    return n
+
+
+def detections(sc: Scenario, summary: dict[str, Any], rate_hz: float) -> list[dict[str, Any]]:
+    """Per fault: how long after its start the host decided to stop (None: it did not stop for it)."""
+    stop_at = summary.get("stop_at_s")
+    decided = summary.get("exit_code") == 3 and stop_at is not None
+    out = []
+    for f in sc.faults:
+        item: dict[str, Any] = {"fault": f.label, "node": list(f.nodes) if f.nodes else None,
+                                "start_s": f.start_s, "detect_ms": None, "detect_cycles": None}
+        if decided and stop_at >= f.start_s:
+            dt = stop_at - f.start_s
+            item["detect_ms"] = round(dt * 1e3, 3)
+            item["detect_cycles"] = round(dt * rate_hz, 3)
+        out.append(item)
+    return out
+
+
+def check(case: HilCase, figures: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each expectation with the figure it was checked on and ``ok``."""
+    out = []
+    det = figures["detections"][case.detect_fault] if figures["detections"] else {}
+    for key, want in case.expect.items():
+        if key == "stop_cause_contains":
+            got: Any = figures["stop_cause"]
+            ok = isinstance(got, str) and want in got
+        elif key == "estop_reason":
+            got = figures["estop_reason"] or "none"
+            ok = got == want
+        elif key in ("detect_cycles_min", "detect_cycles_max"):
+            got = det.get("detect_cycles")
+            ok = got is not None and (got >= want if key.endswith("min") else got <= want)
+        elif key == "lost_nodes":
+            got = figures["lost_nodes"]
+            ok = sorted(got) == sorted(want)
+        elif key == "tip_rmse_mm_max":
+            got = figures["tip_rmse_mm"]
+            ok = got is not None and math.isfinite(got) and got <= want
+        else:
+            got = figures[key]
+            ok = got == want
+        out.append({"name": key, "expected": want, "actual": got, "ok": bool(ok)})
+    return out
