@@ -79,11 +79,11 @@ class BenchBus:
             self.frames_in += 1
             self.frames_lost += 1
             return
-        self._to_wire(fate[0], fate[1], source)
+        self._to_wire(fate[0], fate[1], source, offered=t)
 
-    def _to_wire(self, msg: can.Message, t: float, source: str) -> None:
+    def _to_wire(self, msg: can.Message, t: float, source: str, offered: float | None = None) -> None:
         self.frames_in += 1
-        if not self.wire.submit(msg, t, source):
+        if not self.wire.submit(msg, t, source, offered):
             self.frames_refused += 1
 
     def unaccounted(self) -> int:

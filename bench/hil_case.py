@@ -30,8 +30,10 @@ expectations on them; both are pure functions of the run folder and the run's re
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +45,10 @@ from host.errors import ConfigError
 from host.fields import Fields
 from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
 
+KEYS = ("exit_code", "stop_cause", "estop_reason", "rate_hz", "cycles", "deadline_misses", "loop_rate_hz",
+        "supervision_lost_after_cycles", "detections", "max_chamber_kpa", "limit_violations",
+        "frames_unaccounted", "faults", "tip_rmse_mm", "trace_sha256", "sim_time_s", "wall_time_s", "run_dir",
+        "expectations")
 DEFAULT_TASK = {"task": {"name": "hil-hold"}, "trajectory": {"kind": "hold", "duration_s": 4.0}}
 ALWAYS = {"limit_violations": 0, "frames_unaccounted": 0}  # safety invariants of every case
 
@@ -172,3 +178,101 @@ def check(case: HilCase, figures: dict[str, Any]) -> list[dict[str, Any]]:
             ok = got == want
         out.append({"name": key, "expected": want, "actual": got, "ok": bool(ok)})
     return out
+
+
+# -- running a case ------------------------------------------------------------------------------------
+@dataclass
+class CaseResult:
+    scenario: Scenario
+    case: HilCase
+    run: Any  # bench.system.SystemRun
+    figures: dict[str, Any]  # KEYS, as umarm hil --json prints them
+
+    @property
+    def ok(self) -> bool:
+        return all(e["ok"] for e in self.figures["expectations"])
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        return [e for e in self.figures["expectations"] if not e["ok"]]
+
+
+def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "virtual",
+             seed: int | None = None, task: str | None = None, arm: str | None = None,
+             rate_hz: float | None = None, progress: Callable[[float, float], None] | None = None,
+             announce: Callable[[str], None] | None = None) -> CaseResult:
+    """Run the test case of scenario file ``path`` (``umarm hil``); its figures and expectations, also
+    written to ``hil.json`` in the run folder. The options replace the file's choices."""
+    from bench.scenario import load_scenario
+    from bench.system import run_system
+    from host.logging.run_folder import RunFolder
+    from host.logging.summary import write_summary
+    from host.model.arm import load_arm
+
+    sc = load_scenario(path)
+    case = parse_case(sc, str(path))
+    if task is not None:
+        case = replace(case, task=load_task(task))
+    if rate_hz is not None:
+        case = replace(case, rate_hz=float(rate_hz))
+    if arm is not None:
+        case = replace(case, arm=arm)
+    if seed is not None:
+        sc = replace(sc, seed=int(seed))
+    arm_model = load_arm(case.arm)
+    folder = RunFolder.create(out_dir, command="hil")
+    if announce is not None:
+        announce(f"{sc.name!r}, task {case.task.name!r}, {case.rate_hz:g} Hz, {clock} time; run folder "
+                 f"{folder.root}")
+    res = run_system(arm_model, case.task, folder.root, rate_hz=case.rate_hz, scenario=sc, progress=progress,
+                     host_config=case.host_config, duration_s=case.duration_s, linger_s=case.linger_s,
+                     clock=clock, keep_transmissions=clock == "virtual")
+    out = figures(res, sc, case)
+    out["expectations"] = check(case, out)
+    write_summary(folder.root / "hil.json", out)
+    return CaseResult(sc, case, res, out)
+
+
+def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
+    """The figures of ``KEYS`` (less the expectations) from a finished ``SystemRun``."""
+    from bench.traces import read_trace
+    from host.logging.can_trace import trace_digest
+    from host.model.arm import load_arm
+
+    s = res.summary
+    bench = json.loads(Path(res.bench_report).read_text(encoding="utf-8"))
+    m = load_arm(case.arm).morph
+    lo, hi = np.asarray(m.p_min_pa) * 1e-3, np.asarray(m.p_max_pa) * 1e-3
+    frames = read_trace(res.trace)
+    can = s["can"]
+    cosim = bench.get("cosim")
+    unaccounted = int(bench["frames"].get("unaccounted", 0))
+    if cosim is not None:  # lock-step: every frame is counted on both sides, exactly
+        unaccounted += abs(can["frames_tx"] - cosim["host_frames"])
+        unaccounted += abs(cosim["frames_to_host"] - can["frames_rx"] - cosim["dropped_after_host_stop"]
+                           - cosim["undelivered_at_end"])
+    else:  # real time: what the host sent reached the bench (its later frames the host no longer reads)
+        unaccounted += abs(can["frames_tx"] - bench["bus"]["frames_from_bus"])
+    rate = float(s["rate_hz"])
+    return {
+        "exit_code": res.exit_code,
+        "stop_cause": s["stop_cause"],
+        "estop_reason": s["estop_reason"],
+        "rate_hz": rate,
+        "clock": res.clock,
+        "cycles": s["timing"]["cycles"],
+        "deadline_misses": s["timing"]["deadline_misses"],
+        "loop_rate_hz": s["system"]["loop_rate_hz"],
+        "supervision_lost_after_cycles": s["supervision"]["lost_after_cycles"],
+        "detections": detections(sc, s, rate),
+        "lost_nodes": [r["node"] for r in s["nodes"] if r["lost"]],
+        "max_chamber_kpa": bench["max_chamber_kpa"],
+        "limit_violations": limit_violations(frames, lo, hi, bench.get("true_limit_violations", 0)),
+        "frames_unaccounted": unaccounted,
+        "faults": bench["faults"]["counts"],
+        "tip_rmse_mm": s["metrics"]["tip_rmse_mm"],
+        "trace_sha256": trace_digest(res.trace),
+        "sim_time_s": bench["sim_time_s"],
+        "wall_time_s": round(res.wall_time_s, 3),
+        "run_dir": str(res.run_dir),
+    }

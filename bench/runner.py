@@ -107,8 +107,11 @@ class EmulatedArm:
 
     def next_event(self) -> float:
         """The next instant at which something can reach the host: a wire event or a plant step's end
-        (mocap frames leave at step ends)."""
-        end = self.bus.step_end if self._in_step else self.bank.time + self.dt
+        (mocap frames leave at step ends). The next step is begun here if none is under way: beginning it
+        puts the frames it causes (a boot-up heartbeat, a fault's error frames) on the wire."""
+        if not self._in_step:
+            self._begin_step()
+        end = self.bus.step_end
         nxt = self.bus.wire.next_event()
         return end if nxt is None else min(nxt, end)
 

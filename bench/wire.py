@@ -53,15 +53,21 @@ class Transmission:
     msg: can.Message
     source: str
     name: str
-    submitted: float
+    submitted: float  # ready for the bus
     start: float
     end: float
     bits: int
+    offered: float  # handed to the sender's driver (before a latency fault's delay; = submitted without)
 
     @property
     def latency(self) -> float:
         """Queueing plus transmission time: what the receiving side sees as delay after submission."""
         return self.end - self.submitted
+
+    @property
+    def delay(self) -> float:
+        """From the sender handing the frame over to its delivery: ``latency`` plus any injected delay."""
+        return self.end - self.offered
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,8 +159,10 @@ class Wire:
         return name
 
     # -- queueing ------------------------------------------------------------------------------------
-    def submit(self, msg: can.Message, t_ready: float, source: str = "host") -> bool:
-        """Queue ``msg`` for transmission from ``t_ready`` on; False if ``source``'s queue was full."""
+    def submit(self, msg: can.Message, t_ready: float, source: str = "host",
+               offered: float | None = None) -> bool:
+        """Queue ``msg`` for transmission from ``t_ready`` on; False if ``source``'s queue was full.
+        ``offered``: when the sender handed it over, if earlier (a delay injected on the way)."""
         if t_ready < self.now - 1e-12:
             raise ValueError(f"frame 0x{msg.arbitration_id:03X} submitted at t={t_ready:.6f} s, before the "
                              f"wire's current time {self.now:.6f} s (frames cannot be sent into the past)")
@@ -164,7 +172,8 @@ class Wire:
             return False
         self._queued[source] = queued + 1
         seq = next(self._seq)
-        heapq.heappush(self._future, (float(t_ready), seq, msg.arbitration_id, msg, source, float(t_ready)))
+        heapq.heappush(self._future, (float(t_ready), seq, msg.arbitration_id, msg, source,
+                                      float(t_ready if offered is None else offered)))
         return True
 
     def queued_by(self, source: str) -> int:
@@ -210,13 +219,13 @@ class Wire:
             if start > t:
                 break
             while future and future[0][0] <= start:
-                t_ready, seq, fid, msg, source, submitted = heapq.heappop(future)
-                heapq.heappush(ready, (fid, t_ready, seq, msg, source, submitted))
-            fid, _t_ready, _seq, msg, source, submitted = heapq.heappop(ready)
+                t_ready, seq, fid, msg, source, offered = heapq.heappop(future)
+                heapq.heappush(ready, (fid, t_ready, seq, msg, source, offered))
+            fid, t_ready, _seq, msg, source, offered = heapq.heappop(ready)
             self._queued[source] -= 1
             bits = self.bits_of(msg)
-            self._in_flight = Transmission(msg, source, self.name(fid), submitted, start,
-                                           start + bits * self.tau, bits)
+            self._in_flight = Transmission(msg, source, self.name(fid), t_ready, start,
+                                           start + bits * self.tau, bits, offered)
         return done
 
     def _record(self, tx: Transmission) -> None:

@@ -22,10 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-KEYS = ("exit_code", "stop_cause", "estop_reason", "rate_hz", "cycles", "deadline_misses", "loop_rate_hz",
-        "supervision_lost_after_cycles", "detections", "max_chamber_kpa", "limit_violations",
-        "frames_unaccounted", "faults", "tip_rmse_mm", "trace_sha256", "sim_time_s", "wall_time_s", "run_dir",
-        "expectations")
+from bench.hil_case import KEYS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,97 +38,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from bench.hil_case import parse_case
-    from bench.scenario import load_scenario
-    from bench.system import run_system
+    from bench.hil_case import run_case
     from host.errors import UmarmError
-    from host.logging.run_folder import RunFolder
-    from host.model.arm import load_arm
     from host.scheduler import MAX_RATE_HZ
-    from host.tasks.spec import load_task
     from tools.cmd_demo import ProgressBar
 
-    sc = load_scenario(args.scenario)
-    case = parse_case(sc, args.scenario)
-    if args.task:
-        case = replace(case, task=load_task(args.task))
-    if args.rate_hz is not None:
-        if not 0 < args.rate_hz <= MAX_RATE_HZ:
-            raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
-        case = replace(case, rate_hz=args.rate_hz)
-    arm = load_arm(args.arm or case.arm)
-    folder = RunFolder.create(args.out, command="hil")
-    bar = ProgressBar(f"umarm hil: {sc.name}")
-    print(f"umarm hil: {sc.name!r}, task {case.task.name!r}, {case.rate_hz:g} Hz, {args.clock} time; run "
-          f"folder {folder.root}", file=sys.stderr)
+    if args.rate_hz is not None and not 0 < args.rate_hz <= MAX_RATE_HZ:
+        raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
+    bar = ProgressBar(f"umarm hil: {Path(args.scenario).stem}")
     try:
-        res = run_system(arm, case.task, folder.root, rate_hz=case.rate_hz, scenario=sc, progress=bar,
-                         host_config=case.host_config, duration_s=case.duration_s, linger_s=case.linger_s,
-                         clock=args.clock, seed=args.seed, keep_transmissions=args.clock == "virtual")
+        result = run_case(args.scenario, args.out, clock=args.clock, seed=args.seed, task=args.task,
+                          arm=args.arm, rate_hz=args.rate_hz, progress=bar,
+                          announce=lambda text: print(f"umarm hil: {text}", file=sys.stderr))
     finally:
         bar.close()
-    out = figures(res, sc if args.seed is None else replace(sc, seed=args.seed), case)
-    from bench.hil_case import check
-
-    out["expectations"] = check(case, out)
-    from host.logging.summary import write_summary
-
-    write_summary(folder.root / "hil.json", out)
+    out = result.figures
     if args.json:
         print(json.dumps(out))
     else:
         print(_text(out))
-    return 0 if all(e["ok"] for e in out["expectations"]) else 1
-
-
-def figures(res: Any, sc: Any, case: Any) -> dict[str, Any]:
-    """The figures of ``KEYS`` (less the expectations) from a finished ``SystemRun``."""
-    import numpy as np
-
-    from bench.hil_case import detections, limit_violations
-    from bench.traces import read_trace
-    from host.logging.can_trace import trace_digest
-    from host.model.arm import load_arm
-
-    s = res.summary
-    bench = json.loads(Path(res.bench_report).read_text(encoding="utf-8"))
-    m = load_arm(case.arm).morph
-    lo, hi = np.asarray(m.p_min_pa) * 1e-3, np.asarray(m.p_max_pa) * 1e-3
-    frames = read_trace(res.trace)
-    can = s["can"]
-    cosim = bench.get("cosim")
-    unaccounted = int(bench["frames"].get("unaccounted", 0))
-    if cosim is not None:  # lock-step: every frame is counted on both sides, exactly
-        unaccounted += abs(can["frames_tx"] - cosim["host_frames"])
-        unaccounted += abs(cosim["frames_to_host"] - can["frames_rx"] - cosim["dropped_after_host_stop"]
-                           - cosim["undelivered_at_end"])
-    else:  # real time: what the host sent reached the bench (its later frames the host no longer reads)
-        unaccounted += abs(can["frames_tx"] - bench["bus"]["frames_from_bus"])
-    rate = float(s["rate_hz"])
-    return {
-        "exit_code": res.exit_code,
-        "stop_cause": s["stop_cause"],
-        "estop_reason": s["estop_reason"],
-        "rate_hz": rate,
-        "clock": res.clock,
-        "cycles": s["timing"]["cycles"],
-        "deadline_misses": s["timing"]["deadline_misses"],
-        "loop_rate_hz": s["system"]["loop_rate_hz"],
-        "supervision_lost_after_cycles": s["supervision"]["lost_after_cycles"],
-        "detections": detections(sc, s, rate),
-        "lost_nodes": [r["node"] for r in s["nodes"] if r["lost"]],
-        "max_chamber_kpa": bench["max_chamber_kpa"],
-        "limit_violations": limit_violations(frames, lo, hi, bench.get("true_limit_violations", 0)),
-        "frames_unaccounted": unaccounted,
-        "faults": bench["faults"]["counts"],
-        "tip_rmse_mm": s["metrics"]["tip_rmse_mm"],
-        "trace_sha256": trace_digest(res.trace),
-        "sim_time_s": bench["sim_time_s"],
-        "wall_time_s": round(res.wall_time_s, 3),
-        "run_dir": str(res.run_dir),
-    }
+    return 0 if result.ok else 1
 
 
 def _text(out: dict[str, Any]) -> str:

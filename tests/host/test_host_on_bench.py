@@ -103,7 +103,7 @@ def test_silent_node_go_safe(tmp_path: Path) -> None:
 
 
 def test_silent_node_hold_others(tmp_path: Path) -> None:
-    res, frames = run(tmp_path, [silent([5], 1.2)], cfg=HOLD_OTHERS, duration_s=2.0)
+    res, _frames = run(tmp_path, [silent([5], 1.2)], cfg=HOLD_OTHERS, duration_s=2.0)
     s = res.summary
     assert res.exit_code == 0, s["stop_cause"]
     assert "finished" in s["stop_cause"] and s["estop_reason"] is None
@@ -145,7 +145,7 @@ def test_sigterm_stops_safely_and_flushes_logs(tmp_path: Path) -> None:
 
 
 def test_lost_pose_stream_is_a_safe_stop(tmp_path: Path) -> None:
-    res, frames = run(tmp_path, [{"type": "mocap_dropout", "start_s": 1.0}])
+    res, _frames = run(tmp_path, [{"type": "mocap_dropout", "start_s": 1.0}])
     s = res.summary
     assert res.exit_code == 3, s["stop_cause"]
     assert s["stop_cause"].startswith("pose stream lost") and s["estop_reason"] == "COMM_LOSS"

@@ -1,0 +1,340 @@
+"""The HIL regression suite at the deployed timing: every scenario of ``bench/scenarios/hil/`` as a test
+case (its faults, its ``[hil]`` task and its ``[expect]``ations), the real host program against the
+emulated arm in lock-step virtual time (``bench.cosim``): 150 Hz, a node lost after 3 silent cycles,
+exactly as on the arm, whatever else the machine does.
+
+Every case: its expectations hold (what ``umarm hil`` checks: exit code, stop cause, detection cycles,
+no pressure beyond a limit, no frame unaccounted for), the host received exactly what the wire
+delivered, and the run is deterministic. Then what each fault family asks, with exact figures where the
+system is deterministic (docs/hil.md has the table and the measured values).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.traces import counter_gaps, first_sent
+from dbc.names import EmcyErrorCode, NodeState
+from hil_tests.lockstep import (
+    EPS,
+    LOST_AFTER,
+    RATE_HZ,
+    SCENARIOS,
+    Case,
+    CaseRunner,
+    check_verdict,
+    control_phase_load,
+    delay_ms,
+    frames_match_the_wire,
+    loss_cycle,
+    node_states_at_end,
+    run_cycle_deadline,
+)
+from tools.bus_budget import frame_bits
+
+CASES = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
+EMCY_02 = 0x082
+
+
+@pytest.fixture(scope="session")
+def cases(tmp_path_factory: pytest.TempPathFactory) -> Iterator[CaseRunner]:
+    yield CaseRunner(tmp_path_factory.mktemp("hil-virtual"))
+
+
+def count(case: Case, prefix: str) -> int:
+    return sum(n for acts in case.figures["faults"].values() for k, n in acts.items() if k.startswith(prefix))
+
+
+# -- every case ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", CASES)
+def test_expectations_hold_at_the_deployed_timing(cases: CaseRunner, name: str) -> None:
+    case = cases(name)
+    f = case.figures
+    assert f["rate_hz"] == RATE_HZ and f["supervision_lost_after_cycles"] == LOST_AFTER
+    assert f["clock"] == "virtual"
+    assert not case.result.failed, case.describe()
+    print(f"{name}: {frames_match_the_wire(case)}")
+
+
+@pytest.mark.parametrize("name", ["nominal_hold", "node_dropout", "random_loss"])
+def test_the_same_case_twice_gives_the_same_bytes(cases: CaseRunner, name: str) -> None:
+    a, b = cases(name), cases(name, again=True)
+    assert a.figures["trace_sha256"] == b.figures["trace_sha256"]
+    sa = Path(a.figures["run_dir"]) / "state.csv"
+    sb = Path(b.figures["run_dir"]) / "state.csv"
+    assert sa.read_bytes() == sb.read_bytes()
+    # and a different seed is a different run (the seed reaches the noise, drift and faults)
+    c = cases(name, seed=999)
+    assert c.figures["trace_sha256"] != a.figures["trace_sha256"]
+
+
+# -- nominal ---------------------------------------------------------------------------------------------
+def test_nominal_bus_load_is_the_budgets(cases: CaseRunner) -> None:
+    """SYNC + 5 targets + 24 status per cycle plus the 10 Hz heartbeats, worst-case stuffing, at 150 Hz."""
+    case = cases("nominal_hold")
+    want = (
+        (frame_bits(8) + 5 * frame_bits(8) + 24 * frame_bits(4)) * RATE_HZ + 24 * frame_bits(3) * 10.0
+    ) / 1e6
+    load = control_phase_load(case)
+    print(f"bus load over the control phase {load:.4f}, budget {want:.4f}")
+    assert abs(load - want) < 0.01 * want  # heartbeats and statuses do not all fall in one window
+    assert case.summary["metrics"]["control_cycles"] == 4.0 * RATE_HZ
+
+
+def test_nominal_step_moves_and_settles(cases: CaseRunner) -> None:
+    st = case_state(cases("nominal_step"))
+    t = st["t_s"]
+    x = np.stack([st["x_x"], st["x_y"], st["x_z"]], 1)
+    moved = float(np.linalg.norm(x[-1] - x[0]) * 1e3)
+    final = float(np.max(st["tip_err_mm"][t >= t[-1] - 0.5]))
+    print(f"step: moved {moved:.1f} mm of 28.3 mm, error over the last 0.5 s <= {final:.1f} mm")
+    assert moved > 0.6 * 28.3 and final < 15.0
+
+
+def test_nominal_compliance_switch_raises_the_pressures(cases: CaseRunner) -> None:
+    st = case_state(cases("nominal_compliance_switch"))
+    t = st["t_s"]
+    p_cmd = np.stack([st[f"p_cmd{i:02d}_kpa"] for i in range(24)], 1)
+    before, after = p_cmd[(t > 1.5) & (t < 2.5)].mean(), p_cmd[t > 4.0].mean()
+    print(f"compliance switch: {before:.1f} -> {after:.1f} kPa mean command")
+    assert after > before + 5.0  # stiffness is linear in pressure (K_q = G p)
+    assert {"all-soft", "all-stiff"} <= set(st["profile"])
+
+
+def case_state(case: Case) -> dict:
+    from host.logging.state_log import read_state_log
+
+    rows = read_state_log(Path(case.figures["run_dir"]) / "state.csv")
+    return {
+        k: (
+            np.asarray([r[k] for r in rows])
+            if k == "profile"
+            else np.asarray([float(r[k]) if r[k] != "" else np.nan for r in rows])
+        )
+        for k in rows[0]
+    }
+
+
+# -- node loss -------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "name, node", [("node_dropout", 7), ("node_reboot", 14), ("bus_off", 21), ("corrupt_persistent", 12)]
+)
+def test_node_loss_is_found_by_the_rule_in_its_cycle(cases: CaseRunner, name: str, node: int) -> None:
+    """Stopped in exactly the third cycle without the node's (accepted) status; a balanced stop whose
+    e-stop follows node_vent_s + stop_ramp_s later; every node SAFE at the end (the lost one by its own
+    watchdog, a rebooted one possibly still PRE_OPERATIONAL: it never heard ENTER_SAFE unpowered)."""
+    case = cases(name)
+    s = case.summary
+    assert s["stop_cycle"] == loss_cycle(case, node), case.describe()
+    seq = s["stop_sequence"]
+    assert seq["lost_nodes"] == [node]
+    t_estop = first_sent(case.frames, "HOST_ESTOP")
+    assert t_estop is not None and abs(t_estop - s["stop_at_s"] - seq["duration_s"]) <= 1.0 / RATE_HZ + EPS
+    states = node_states_at_end(case)
+    own = states.pop(f"{node:02d}")
+    assert set(states.values()) == {"SAFE"}, states
+    assert own in (("SAFE", "PRE_OPERATIONAL") if name == "node_reboot" else ("SAFE",)), own
+    if name == "bus_off":
+        errors = [tx for tx in case.transmissions if tx.msg.is_error_frame]
+        assert len(errors) == count(case, "error frames") == 32
+        assert s["can"]["rejected"]["frame_type"] == 32  # the host counted every one it heard
+
+
+def test_node_dropout_hold_others_keeps_the_rest_running(cases: CaseRunner) -> None:
+    case = cases("node_dropout_hold_others")
+    events = case.summary["events"]
+    assert any("lost      VALVE_07" in e for e in events) and any("recovered VALVE_07" in e for e in events)
+    assert not any(" lost " in e and "VALVE_07" not in e for e in events)
+    runs = check_no_other_node_missed(case, exclude=7)
+    print(f"hold-others dropout: node 7 ends {node_states_at_end(case)['07']}; others missed <= {runs}")
+
+
+def test_node_reboot_hold_others_restarts_the_node(cases: CaseRunner) -> None:
+    case = cases("node_reboot_hold_others")
+    events = case.summary["events"]
+    for what in ("lost      VALVE_14", "recovered VALVE_14", "restart   VALVE_14"):
+        assert any(what in e for e in events), f"no {what!r} event; {case.describe()}"
+    st14 = [
+        (f.t, int(f.signals["state"]))
+        for f in case.frames
+        if f.rx and f.kind == "NODE_STATUS" and f.node == 14 and f.accepted
+    ]
+    back = next(t for t, st in st14 if st == NodeState.PRE_OPERATIONAL and t > 1.5)
+    running = next(t for t, st in st14 if st == NodeState.OPERATIONAL and t > back)
+    print(
+        f"reboot: node 14 OPERATIONAL again {(running - back) * 1e3:.1f} ms after its first PRE_OPERATIONAL"
+    )
+    check_no_other_node_missed(case, exclude=14)
+
+
+def check_no_other_node_missed(case: Case, exclude: int) -> int:
+    from hil_tests.lockstep import missing_runs_until_stop
+
+    worst = max(r for n, r in missing_runs_until_stop(case).items() if n != exclude)
+    assert worst <= LOST_AFTER - 1, case.describe()
+    return worst
+
+
+# -- bus flood, loss, corruption -----------------------------------------------------------------------------
+def test_babbling_node_is_a_bus_fault_found_in_three_cycles(cases: CaseRunner) -> None:
+    """Node 2 floods its EMCY back to back: every status frame starves, all 24 nodes are found lost in
+    the same cycle, LOST_AFTER cycles after the flood took the bus, and HOST_ESTOP (ID 0x000, above the
+    flood) goes out in that cycle with no balanced stop; ESTOP and NMT reach the nodes."""
+    case = cases("babbling")
+    s = case.summary
+    flood = [tx for tx in case.transmissions if tx.msg.arbitration_id == EMCY_02]
+    t_flood = flood[0].start
+    assert s["stop_sequence"] is None and s["stop_cause"].startswith("bus fault: 24 of 24")
+    assert (
+        s["stop_cycle"] == run_cycle_deadline(case, t_flood) + LOST_AFTER - 1
+        or s["stop_cycle"] == run_cycle_deadline(case, t_flood) + LOST_AFTER
+    ), case.describe()
+    t_estop = first_sent(case.frames, "HOST_ESTOP")
+    assert abs(t_estop - s["stop_at_s"]) <= EPS  # in the deciding cycle
+    heard = {tx.name for tx in case.transmissions if tx.source == "host" and tx.start > t_flood}
+    assert {"HOST_ESTOP", "HOST_NMT"} <= heard
+    host_flood = [
+        f
+        for f in case.frames
+        if f.rx and f.frame_id == EMCY_02 and int(f.signals["error_code"]) == EmcyErrorCode.NO_ERROR
+    ]
+    print(
+        f"babbling: {len(flood)} flood frames on the wire, {len(host_flood)} reached the host while it ran; "
+        f"stop {(s['stop_at_s'] - t_flood) * 1e3:.1f} ms after the flood took the bus"
+    )
+    assert count(case, "babbled") >= len(flood) > 100
+
+
+@pytest.mark.parametrize("name", ["random_loss", "burst_loss"])
+def test_frame_loss_is_counted_and_the_verdict_follows(cases: CaseRunner, name: str) -> None:
+    """Every lost frame is counted by the fault and, as a counter gap, by the host; the verdict (stop or
+    carry on) follows from the cycles each node missed."""
+    case = cases(name)
+    lost_node = count(case, "lost NODE_")
+    node_rx = [f for f in case.frames if f.rx and f.kind.startswith("NODE_")]
+    gaps, missing = counter_gaps(node_rx)
+    delivered_nodes = [tx for tx in case.transmissions if tx.source.startswith("node:")]
+    assert len(delivered_nodes) >= len(node_rx)
+    assert case.summary["can"]["rejected"]["counter_skip"] == gaps  # one rejection per gap it saw
+    assert missing <= lost_node, (missing, lost_node)  # every gap is a counted loss (the rest: after stop)
+    runs = check_verdict(case)
+    worst = max(runs.values())
+    print(
+        f"{name}: {lost_node} node frames lost, {gaps} gaps seen by the host; worst node missed {worst} "
+        f"cycles -> exit {case.figures['exit_code']}"
+    )
+    assert lost_node > 0
+
+
+def test_corrupted_status_is_counted_exactly(cases: CaseRunner) -> None:
+    case = cases("corrupt_status")
+    flips, repeats = count(case, "bitflip NODE_STATUS_12"), count(case, "counter repeat NODE_STATUS_20")
+    nodes = case.summary["nodes"]
+    rej = case.summary["can"]["rejected"]
+    print(
+        f"corrupt status: {flips} bit flips -> host CRC errors {nodes[11]['crc_errors']}; {repeats} replays "
+        f"-> counter errors {nodes[19]['counter_errors']}"
+    )
+    assert flips > 0 and repeats > 0
+    assert nodes[11]["crc_errors"] == flips  # a bit flip anywhere breaks the CRC
+    assert rej["counter_repeat"] == repeats
+    check_verdict(case)
+
+
+def test_corrupted_targets_are_flagged_by_exactly_their_nodes(cases: CaseRunner) -> None:
+    """HOST_TARGETS_2 carries muscles 5..9 = nodes 06..10: they report e2e_errors, no other node does."""
+    case = cases("corrupt_targets")
+    flagged = {
+        f.node
+        for f in case.frames
+        if f.rx and f.kind == "NODE_HEARTBEAT" and f.accepted and int(f.signals["fault_flags"]) & (1 << 6)
+    }
+    assert count(case, "crc HOST_TARGETS_2") > 0
+    assert flagged == {6, 7, 8, 9, 10}, flagged
+
+
+@pytest.mark.parametrize(
+    "name, prefix, latency_ms", [("latency_to_nodes", "HOST_", 3.0), ("latency_to_host", "NODE_STATUS", 5.0)]
+)
+def test_latency_delays_exactly_the_frames_of_its_direction(
+    cases: CaseRunner, name: str, prefix: str, latency_ms: float
+) -> None:
+    """The fault adds latency_ms + U(0, latency_ms) to every frame of its direction, and nothing to the
+    other; the host carries on (its expectations) since every cycle still gets its frames."""
+    case = cases(name)
+    before, during = delay_ms(case, prefix, 0.4, 0.95), delay_ms(case, prefix, 1.2, 2.8)
+    after = delay_ms(case, prefix, 3.2, 3.9)
+    other = "NODE_STATUS" if prefix == "HOST_" else "HOST_"
+    print(f"{name}: {prefix}* delay {before:.3f} ms before, {during:.3f} during, {after:.3f} after")
+    assert abs(after - before) < 0.1
+    # U(L, 2L) on top; spread-out ready times queue less behind each other than a burst of 24 does, so
+    # the median shift is not L * 1.5 exactly, but within [L, 2L]
+    assert latency_ms <= during - before <= 2 * latency_ms
+    assert abs(delay_ms(case, other, 1.2, 2.8) - delay_ms(case, other, 0.4, 0.95)) < 0.5
+    assert count(case, "delayed") > 0
+
+
+# -- hardware, mocap, host -----------------------------------------------------------------------------------
+def test_stuck_valve_is_found_from_the_nodes_fault_state(cases: CaseRunner) -> None:
+    """The node detects the frozen spool (valve_fault) and reports FAULT; the host stops in the cycle that
+    counts that status."""
+    case = cases("stuck_valve")
+    fault = [
+        f.t
+        for f in case.frames
+        if f.rx
+        and f.kind in ("NODE_STATUS", "NODE_HEARTBEAT")
+        and f.node == 3
+        and f.accepted
+        and int(f.signals["state"]) == NodeState.FAULT
+    ]
+    assert fault, case.describe()
+    assert case.summary["stop_cycle"] == run_cycle_deadline(case, fault[0]), case.describe()
+    print(
+        f"stuck valve: node 3 FAULT {(fault[0] - 1.0) * 1e3:.0f} ms after the spool froze, host stop "
+        f"{(case.summary['stop_at_s'] - fault[0]) * 1e3:.2f} ms later"
+    )
+
+
+def test_mocap_long_dropout_stops_at_the_timeout(cases: CaseRunner) -> None:
+    case = cases("mocap_long")
+    cause = case.summary["stop_cause"]
+    age = float(cause.split("no sample for ")[1].split(" s")[0])
+    assert 0.25 < age <= 0.25 + 1.0 / RATE_HZ, cause
+
+
+def test_mocap_short_dropout_is_counted(cases: CaseRunner) -> None:
+    case = cases("mocap_short")
+    pose = case.summary["pose"]
+    lost, delayed = count(case, "mocap frames lost"), count(case, "mocap frames delayed")
+    print(
+        f"mocap: {lost} lost, {delayed} delayed; host saw {pose['missing']} missing, "
+        f"{pose['stale_datagrams']} stale"
+    )
+    assert lost > 0 and delayed > 0
+    assert pose["missing"] >= lost
+
+
+def test_host_stall_short_is_absorbed(cases: CaseRunner) -> None:
+    """60 ms off the core: every node's watchdog holds (WATCHDOG_HOLD, after 50 ms) and says so by EMCY;
+    the host wakes 60 ms late, skips the 8 stale slots, finds every status waiting and carries on."""
+    case = cases("host_stall")
+    emcy = [
+        f
+        for f in case.frames
+        if f.rx and f.kind == "NODE_EMCY" and int(f.signals["error_code"]) == EmcyErrorCode.WATCHDOG_HOLD
+    ]
+    assert sorted(f.node for f in emcy) == list(range(1, 25))
+    assert case.summary["timing"]["skipped_cycles"] == 8 and case.figures["deadline_misses"] == 9
+    assert case.bench["cosim"]["stalls"] == [{"at_s": 1.5, "duration_s": pytest.approx(0.06)}]
+
+
+def test_host_stall_long_finds_every_node_safe(cases: CaseRunner) -> None:
+    """0.6 s off the core: the nodes' watchdogs vent (SAFE after 0.5 s); the host wakes to 24 SAFE nodes."""
+    case = cases("host_stall_long")
+    assert all(f"VALVE_{n:02d}" in case.summary["stop_cause"] for n in range(1, 25))
+    assert set(node_states_at_end(case).values()) == {"SAFE"}
