@@ -16,16 +16,18 @@ Both write into one run folder::
 are exactly a contiguous run of the frames the bench put on the bus (same order, same bytes), and every
 frame the host sent was received by the bench.
 
-Timing margins (docs/hil.md): the suite runs the host at ``HIL_RATE_HZ`` (50 Hz, not the paper's
-150 Hz) and starts both processes with real-time scheduling (SCHED_RR, else nice -10) when the OS
-allows it. Why: on 2 cores shared with other work, host and bench each stall for 10-80 ms now and then;
-at 150 Hz the host's "lost after 3 cycles" (20 ms) then blames a healthy node. At 50 Hz 3 cycles are
-60 ms, and the raised priority keeps the stalls short. Every detection-time assertion is written in
-cycles of the rate actually used.
+Timing (docs/hil.md): the host runs at the deployed ``HIL_RATE_HZ`` (150 Hz) with its deployed
+supervision, and both processes get real-time scheduling (SCHED_RR, else nice -10) where the OS
+allows it. On 2 cores shared with other work either process can still stall for tens of ms, which at
+150 Hz (a node lost after 20 ms of silence) blames a healthy node: ``HilRun.timing_problem`` says when
+a run did not hold real time (host lateness, skipped cycles, bench lag), and the real-time tests skip
+with those figures instead of failing or lowering the rate. The deployed-timing behaviour itself is
+tested in virtual time (``test_hil_virtual.py``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import select
@@ -43,7 +45,7 @@ from hil_tests.netns import GROUP, PrivateNetwork
 from host.logging.summary import write_summary
 
 BENCH_READY = "umarm bench: running on"
-HIL_RATE_HZ = 50.0  # host control rate of the suite (why: the module docstring, docs/hil.md)
+HIL_RATE_HZ = 150.0  # the deployed control rate
 HIL_NICE = -10  # fallback priority of host and bench where real-time scheduling is not permitted
 HIL_RT_PRIORITY = 1  # SCHED_RR priority (the lowest real-time one) of host and bench, when permitted
 
@@ -139,6 +141,26 @@ class HilRun:
         p = self.run_dir / name
         return p.read_text(encoding="utf-8", errors="replace") if p.exists() else ""
 
+    def timing_problem(self, bench: bool = True) -> str | None:
+        """Why this run did not hold real time at its rate (None: it did). A host wake-up more than half
+        a cycle late, a skipped cycle, or (``bench``) a bench more than a cycle behind the wall clock
+        each make the host's 3-cycle liveness rule blame a healthy node on a loaded machine."""
+        t = self.host_summary.get("timing", {})
+        pacing = self.bench_report.get("pacing", {})
+        half_ms = 0.5e3 / self.rate_hz
+        problems = []
+        if t.get("lateness_us_max", 0.0) / 1e3 > half_ms:
+            problems.append(f"host woke up to {t['lateness_us_max'] / 1e3:.1f} ms late (p99 "
+                            f"{t.get('lateness_us_p99', 0.0) / 1e3:.2f} ms)")
+        if t.get("skipped_cycles", 0):
+            problems.append(f"host skipped {t['skipped_cycles']} cycles")
+        if bench and pacing.get("max_lag_ms", 0.0) > 2 * half_ms:
+            problems.append(f"bench fell {pacing['max_lag_ms']:.1f} ms behind the wall clock")
+        if not problems:
+            return None
+        return (f"real time not held at {self.rate_hz:g} Hz on this machine ({'; '.join(problems)}; "
+                f"priority {self.priority}); run folder {self.run_dir}")
+
     def describe(self) -> str:
         """What a failing assertion should show: the run folder and the tails of the outputs."""
         return (f"run folder {self.run_dir} (host rc {self.host_rc}, bench rc {self.bench_rc}, "
@@ -218,7 +240,7 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
             scenario: Path | str | None = None, host_duration_s: float | None = None, pose_port: int = 47120,
             host_args: tuple[str, ...] = (), timeout_s: float = 120.0, linger_s: float = 0.0,
             rate_hz: float = HIL_RATE_HZ, host_config: str | None = None, nice: int | None = HIL_NICE,
-            rt_priority: int | None = HIL_RT_PRIORITY) -> HilRun:
+            rt_priority: int | None = HIL_RT_PRIORITY, signal_host_after_s: float | None = None) -> HilRun:
     """Run bench + host once; ``task`` is a shipped task name, a TOML path or TOML text.
 
     ``scenario``: a scenario TOML path or TOML text; ``host_config``: host configuration TOML text
@@ -226,7 +248,8 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
     both None: leave it).
 
     ``linger_s``: keep the bench running this long after the host exits (e.g. so a node's own watchdog
-    can be seen to act once the host is gone)."""
+    can be seen to act once the host is gone). ``signal_host_after_s``: SIGTERM the host process this
+    long after it started (an operator's ``systemctl stop``)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if isinstance(task, str) and "\n" in task:
         (run_dir / "task.toml").write_text(task, encoding="utf-8")
@@ -261,6 +284,11 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
             if nice is not None or rt_priority is not None:
                 run.priority["host"] = prioritise(host.pid, nice if nice is not None else 0, rt_priority)
             try:
+                if signal_host_after_s is not None:
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        host.wait(timeout=signal_host_after_s)
+                    if host.poll() is None:
+                        host.send_signal(signal.SIGTERM)
                 run.host_rc = host.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
                 host.send_signal(signal.SIGINT)
