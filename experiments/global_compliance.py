@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import signal
 import time
 from dataclasses import dataclass, field
@@ -31,12 +32,17 @@ from host.controller.reference_model import ReferenceState
 from host.errors import UmarmError
 from host.model import ArmModel
 
+WORKER_NICE = 10
 READY_TIMEOUT_S = 120.0  # spawning imports numpy/scipy/the model afresh; a loaded machine is slow
 
 
 def _worker(conn: Connection, arm_source: str, cfg: SolverConfig, gravity: bool) -> None:
     """Solve (q, C_d, weights, lo, hi) problems until None arrives; send (u, solve s, generations)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the run, then us
+    # Background work: the 150 Hz loop (and, on the bench, the emulated arm) must never queue behind the
+    # solver for a core; it gets what they leave (on 2 cores a full-speed worker starved the bench 200 ms).
+    with contextlib.suppress(OSError):
+        os.nice(WORKER_NICE)
     try:
         from experiments.ic_solvers import de_leading_pressures
         from host.model import load_arm

@@ -25,10 +25,8 @@ SCENARIOS = Path(__file__).resolve().parents[1] / "bench" / "scenarios" / "hil"
 HOLD = '[task]\nname = "hil-hold"\n\n[trajectory]\nkind = "hold"\nduration_s = 4.0\n'
 
 
-def held(run: HilRun, check: bool = True) -> HilRun:
-    """Skip (with the figures) a run that did not hold real time; record the timing figures. ``check``
-    False: timing does not decide the verdict (a bus flood loses every node whatever the machine does,
-    and the flood itself lags the bench and the host's 10^4 receive callbacks a second)."""
+def held(run: HilRun) -> HilRun:
+    """Skip (with the figures) a run that did not hold real time; record the timing figures."""
     t = run.host_summary.get("timing", {})
     run.extra.update(
         {
@@ -38,7 +36,7 @@ def held(run: HilRun, check: bool = True) -> HilRun:
         }
     )
     run.write_metrics()
-    problem = run.timing_problem() if check else None
+    problem = run.timing_problem()
     if problem:
         pytest.skip(problem)
     return run
@@ -86,10 +84,7 @@ def test_node_fault_smoke(private_net: PrivateNetwork, hil_run_dir: Path, scenar
 
 
 def test_bus_flood_smoke(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
-    run = held(
-        run_hil(private_net, hil_run_dir, HOLD, scenario=SCENARIOS / "babbling.toml", linger_s=1.0),
-        bench=False,
-    )
+    run = held(run_hil(private_net, hil_run_dir, HOLD, scenario=SCENARIOS / "babbling.toml", linger_s=1.0))
     checks.check_safe_stop(run, reason="COMM_LOSS")
     assert run.host_summary["stop_cause"].startswith("bus fault"), run.describe()
     got = {f.name for f in run.bench_frames() if f.rx and f.name in ("HOST_ESTOP", "HOST_NMT")}

@@ -15,7 +15,7 @@ from host.errors import UmarmError
 
 # name -> (module, one-line help). Add a line here when a subcommand lands.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("tools.cmd_demo", "the main job: the paper's figure-8, real host vs emulated arm, one process"),
+    "demo": ("tools.cmd_demo", "the main job: the paper's figure-8, real host vs emulated arm"),
     "compliance": ("tools.cmd_compliance", "tip compliance, stiffness and compliance Jacobian at a state"),
     "bus-report": ("tools.cmd_bus_report", "worst-case CAN bus load and response times (Davis 2007)"),
     "dbc-c": ("tools.cmd_dbc_c", "generate C pack/unpack code for the valve firmware"),

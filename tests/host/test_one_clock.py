@@ -45,10 +45,12 @@ def test_no_host_module_reads_a_clock_outside_its_event_loop() -> None:
 
 def test_the_allowance_list_is_not_stale() -> None:
     """Every allowed module still exists and still uses a clock (else the allowance is dead weight)."""
-    found = {rel for rel, tree in _modules() for node in ast.walk(tree)
-             if isinstance(node, ast.Import | ast.ImportFrom) and any(
-                 (a.name if isinstance(node, ast.Import) else node.module or "").split(".")[0] in CLOCK_MODULES
-                 for a in node.names)}
+    def clock_import(node: ast.AST) -> bool:
+        if isinstance(node, ast.Import):
+            return any(a.name.split(".")[0] in CLOCK_MODULES for a in node.names)
+        return isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] in CLOCK_MODULES
+
+    found = {rel for rel, tree in _modules() for node in ast.walk(tree) if clock_import(node)}
     assert set(ALLOWED) <= found, set(ALLOWED) - found
 
 
