@@ -85,7 +85,11 @@ def parse_case(sc: Scenario, source: str) -> HilCase:
         task = parse_task(raw_task, f"{source} [hil.task]")
     elif isinstance(raw_task, str):
         near = base / raw_task
-        task = load_task(near if near.suffix == ".toml" and near.exists() else resolve_task_path(raw_task))
+        try:
+            task = load_task(near if near.suffix == ".toml" and near.exists()
+                             else resolve_task_path(raw_task))
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: hil.task = {raw_task!r}: {exc}") from None
     else:
         raise hil.fail("task", raw_task, "a task name, a path or a [hil.task] table")
     duration = hil.number("duration_s", default=0.0, lo=0.0) or None

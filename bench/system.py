@@ -420,6 +420,28 @@ def _run_realtime(arm: ArmModel, sc: Scenario | None, folder: RunFolder,
     return _Ran(code, report, {"wall_time_s": wall_s, "host_thread_cpu_s": host_cpu_s, "processes": 2})
 
 
+def realtime_problem(timing: dict[str, Any], pacing: dict[str, Any], rate_hz: float,
+                     lost_after_cycles: int = 3) -> str | None:
+    """Why a real-time run did not hold real time at ``rate_hz`` (None: it did). The budget is what the
+    supervision in force tolerates: ``lost_after_cycles`` - 2 cycles (one for the reply that was due, one
+    of margin), 6.7 ms for the deployed 3 cycles at 150 Hz. A host that woke later than that, or a bench
+    that fell further behind the wall clock, lets the liveness rule blame a healthy node; a test of a
+    real-time run then skips with this reason instead of judging what the machine decided. ``timing``:
+    the host summary's, ``pacing``: the bench report's."""
+    budget_ms = max(lost_after_cycles - 2, 1) * 1e3 / rate_hz
+    problems = []
+    if timing.get("lateness_us_max", 0.0) / 1e3 > budget_ms:
+        problems.append(f"host woke up to {timing['lateness_us_max'] / 1e3:.1f} ms late (p99 "
+                        f"{timing.get('lateness_us_p99', 0.0) / 1e3:.2f} ms, "
+                        f"{timing.get('skipped_cycles', 0)} cycles skipped)")
+    if pacing.get("max_lag_ms", 0.0) > budget_ms:
+        problems.append(f"bench fell {pacing['max_lag_ms']:.1f} ms behind the wall clock")
+    if not problems:
+        return None
+    return (f"real time not held at {rate_hz:g} Hz on this machine ({'; '.join(problems)}; budget "
+            f"{budget_ms:.1f} ms for a node lost after {lost_after_cycles} silent cycles)")
+
+
 def _bus_dir() -> Path:
     """A private directory for the run's ``unix:`` bus; under /tmp when $TMPDIR is too long for the
     socket paths (AF_UNIX allows 107 bytes)."""

@@ -141,25 +141,13 @@ class HilRun:
         p = self.run_dir / name
         return p.read_text(encoding="utf-8", errors="replace") if p.exists() else ""
 
-    def timing_problem(self, bench: bool = True) -> str | None:
-        """Why this run did not hold real time at its rate (None: it did). A host wake-up more than half
-        a cycle late, a skipped cycle, or (``bench``) a bench more than a cycle behind the wall clock
-        each make the host's 3-cycle liveness rule blame a healthy node on a loaded machine."""
-        t = self.host_summary.get("timing", {})
-        pacing = self.bench_report.get("pacing", {})
-        half_ms = 0.5e3 / self.rate_hz
-        problems = []
-        if t.get("lateness_us_max", 0.0) / 1e3 > half_ms:
-            problems.append(f"host woke up to {t['lateness_us_max'] / 1e3:.1f} ms late (p99 "
-                            f"{t.get('lateness_us_p99', 0.0) / 1e3:.2f} ms)")
-        if t.get("skipped_cycles", 0):
-            problems.append(f"host skipped {t['skipped_cycles']} cycles")
-        if bench and pacing.get("max_lag_ms", 0.0) > 2 * half_ms:
-            problems.append(f"bench fell {pacing['max_lag_ms']:.1f} ms behind the wall clock")
-        if not problems:
-            return None
-        return (f"real time not held at {self.rate_hz:g} Hz on this machine ({'; '.join(problems)}; "
-                f"priority {self.priority}); run folder {self.run_dir}")
+    def timing_problem(self) -> str | None:
+        """Why this run did not hold real time at its rate (None: it did): ``realtime_problem``."""
+        from bench.system import realtime_problem
+
+        why = realtime_problem(self.host_summary.get("timing", {}), self.bench_report.get("pacing", {}),
+                               self.rate_hz)
+        return None if why is None else f"{why}; priority {self.priority}; run folder {self.run_dir}"
 
     def describe(self) -> str:
         """What a failing assertion should show: the run folder and the tails of the outputs."""

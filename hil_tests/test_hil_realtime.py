@@ -5,9 +5,9 @@ Reduced to what needs real time (the behaviour at the deployed timing is tested,
 time by ``test_hil_virtual.py``): the transport and the process boundary (both traces frame for frame,
 nothing lost uncounted), exit codes and signals, the wake-up and latency figures, and one smoke run per
 fault family (node loss, corrupted frames, bus flood, motion capture). A run that could not hold real
-time on this machine (host woke more than half a cycle late, skipped a cycle, bench more than a cycle
-behind) is skipped with its measured figures rather than failed: at 150 Hz a 20 ms stall of either
-process is a "lost" node the arm never had.
+time on this machine (host or bench more than a cycle late: ``bench.system.realtime_problem``) is
+skipped with its measured figures rather than failed: at 150 Hz a 20 ms stall of either process is a
+"lost" node the arm never had.
 """
 
 from __future__ import annotations

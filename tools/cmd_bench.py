@@ -51,6 +51,10 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.wait_for_host) and args.wait_for_host >= 0):
         raise UmarmError(f"--wait-for-host {args.wait_for_host:g}: expected a number of seconds >= 0")
     scenario = load_scenario(args.scenario) if args.scenario else None
+    stalls = [f.label for f in scenario.faults if f.type == "host_stall"] if scenario else []
+    if stalls:
+        raise UmarmError(f"{args.scenario}: {', '.join(stalls)}: host_stall stalls the simulated host of a "
+                         "virtual-time run (umarm hil); a real host process stalls on its own")
     arm_model = load_arm(args.arm)
     pose = parse_pose_url(args.pose) if args.pose else None
     seconds = args.seconds or (scenario.duration_s if scenario else None) or math.inf

@@ -74,9 +74,21 @@ def test_controller_holds_leading_pressures_between_strategy_updates() -> None:
 
 @pytest.fixture(scope="module")
 def short_runs(tmp_path_factory):
+    """Both methods in real time (the DE baseline's update rate is wall-clock time). On a loaded machine
+    the runs may not hold 150 Hz (a node then 'lost' to a lagging bench, tracking spoilt): the tests
+    using them skip with the measured figures rather than judge what the machine decided."""
+    from bench.system import realtime_problem
+
     task = figure8_task(cycles=1.0, period_s=3.0, settle_s=0.5, lead_in_s=0.5)
-    return run_figure8(ARM, task, tmp_path_factory.mktemp("figure8"),
+    runs = run_figure8(ARM, task, tmp_path_factory.mktemp("figure8"),
                        solver=SolverConfig(de_maxiter=30, de_popsize=6))
+    for m, r in runs.items():
+        # the budget of a 15-cycle rule (87 ms), tighter than the runs' own 30: the tracking these tests
+        # bound is spoilt by lags the supervision still tolerates (168 mm RMSE seen behind a 150 ms lag)
+        why = realtime_problem(r.summary["timing"], r.summary["system"]["bench_pacing"], 150.0, 15)
+        if why:
+            pytest.skip(f"{m}: {why}")
+    return runs
 
 
 def test_short_run_keys_and_sanity(short_runs) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from bench.scenario import parse_scenario
-from bench.system import run_system
+from bench.system import realtime_problem, run_system
 from host.config import HostConfig
 from host.errors import ConfigError, UmarmError
 from host.tasks import parse_task
@@ -30,6 +30,15 @@ from tools.cmd_demo import REALTIME_LOST_AFTER_CYCLES
 BASE = HostConfig()
 REALTIME_CFG = replace(BASE, supervision=replace(BASE.supervision,
                                                  lost_after_cycles=REALTIME_LOST_AFTER_CYCLES))
+
+
+def skip_unless_real_time_held(summary: dict) -> None:
+    """A real-time run on a loaded machine may not hold 150 Hz (a lagging bench process then 'loses' a
+    healthy node); its behaviour is then the machine's, and the test says so instead of judging it."""
+    why = realtime_problem(summary["timing"], summary["system"]["bench_pacing"], summary["rate_hz"],
+                           summary["supervision"]["lost_after_cycles"])
+    if why:
+        pytest.skip(why)
 
 
 def cfg_for(clock: str) -> HostConfig:
@@ -67,6 +76,8 @@ def test_a_node_dropping_out_on_the_bench_ends_in_the_hosts_safe_stop(tmp_path: 
                      linger_s=0.7, clock=clock)
     s = run.summary
     assert s["system"]["clock"] == clock
+    if clock == "realtime":
+        skip_unless_real_time_held(s)
     assert run.exit_code == 3, s["stop_cause"]
     assert "VALVE_07" in s["stop_cause"] and s["estop_reason"] == "COMM_LOSS"
     # about 1 s of control at 150 Hz before the fault (bench time starts at the host's first frame,
