@@ -251,7 +251,15 @@ class BenchRunner:
         if realtime:
             # The pacer anchors simulation time to the wall clock at the start of each run; so do we.
             self._epoch = time.time() - self.arm.time
-            return run_realtime(self.step, dt, seconds, chunk_s=dt)
+            t0 = time.perf_counter()
+
+            def live(done_s: float) -> None:
+                # the worst lag so far, kept current: a run interrupted mid-chunk (SIGINT) still reports it
+                lag_ms = (time.perf_counter() - t0 - done_s) * 1e3
+                if lag_ms > self.pacing.get("max_lag_ms", 0.0):
+                    self.pacing["max_lag_ms"] = lag_ms
+
+            return run_realtime(self.step, dt, seconds, chunk_s=dt, on_chunk=live)
         self._epoch = None
         return run_lockstep(self.step, dt, round(seconds / dt))
 

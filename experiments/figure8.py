@@ -147,7 +147,12 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
         if strategy is not None:
             strategy.close()
     series = read_series(res.state_log)
-    fig: dict[str, Any] = figures(series, tracking_start_s(task))
+    try:
+        fig: dict[str, Any] = figures(series, tracking_start_s(task))
+    except UmarmError:  # the host stopped before the tracking phase (a fault): its whole-run figures
+        m = res.summary["metrics"]
+        fig = {"position_rmse_mm": m["tip_rmse_mm"], "position_error_max_mm": m["tip_error_max_mm"],
+               "compliance_error": m["compliance_error_mean"], "energy_J_mean": m["system_energy_mean_j"]}
     system = res.summary.get("system", {})
     updates = res.summary.get("compliance_updates")
     cycles = res.summary["metrics"]["control_cycles"]

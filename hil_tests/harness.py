@@ -224,6 +224,16 @@ def _wait_line(proc: subprocess.Popen, prefix: str, timeout_s: float) -> str | N
     return None
 
 
+def _wait_for_startup(events_log: Path, proc: subprocess.Popen, timeout_s: float) -> None:
+    """Until the host's events.log says its start-up completed (or it exited, or ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        with contextlib.suppress(OSError):
+            if "start-up complete" in events_log.read_text(encoding="utf-8", errors="replace"):
+                return
+        time.sleep(0.05)
+
+
 def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = "baseline",
             scenario: Path | str | None = None, host_duration_s: float | None = None, pose_port: int = 47120,
             host_args: tuple[str, ...] = (), timeout_s: float = 120.0, linger_s: float = 0.0,
@@ -237,7 +247,8 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
 
     ``linger_s``: keep the bench running this long after the host exits (e.g. so a node's own watchdog
     can be seen to act once the host is gone). ``signal_host_after_s``: SIGTERM the host process this
-    long after it started (an operator's ``systemctl stop``)."""
+    long after its start-up completed (an operator's ``systemctl stop``; counted from the start-up, not
+    the process start, because a loaded machine takes seconds to import the host)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if isinstance(task, str) and "\n" in task:
         (run_dir / "task.toml").write_text(task, encoding="utf-8")
@@ -273,6 +284,7 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
                 run.priority["host"] = prioritise(host.pid, nice if nice is not None else 0, rt_priority)
             try:
                 if signal_host_after_s is not None:
+                    _wait_for_startup(run.host_dir / "events.log", host, timeout_s)
                     with contextlib.suppress(subprocess.TimeoutExpired):
                         host.wait(timeout=signal_host_after_s)
                     if host.poll() is None:

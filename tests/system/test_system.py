@@ -101,6 +101,11 @@ def test_startup_failure_still_writes_the_summary_and_the_bench_report(tmp_path:
     s = json.loads((out / "summary.json").read_text())
     assert s["exit_code"] == 2 and s["metrics"]["control_cycles"] == 0
     bench = json.loads((out / "bench_report.json").read_text())
+    if clock == "realtime":  # a bench behind the wall clock may not have seen ENTER_SAFE when it stopped
+        why = realtime_problem(s["timing"], bench["pacing"], s["rate_hz"],
+                               s["supervision"]["lost_after_cycles"])
+        if why:
+            pytest.skip(why)
     assert bench["frames"]["from_host"] > 0  # the host did talk to the nodes during start-up
     assert set(bench["node_states"].values()) == {"SAFE"}  # and safed them before reporting
 
