@@ -37,6 +37,7 @@ def receive(channel: str, port: int, expected: int, timeout_s: float = 30.0) -> 
     print("READY", flush=True)
     n = 0
     first = last = None
+    max_gap = 0.0
     deadline = time.monotonic() + timeout_s
     try:
         while n < expected and time.monotonic() < deadline:
@@ -45,6 +46,8 @@ def receive(channel: str, port: int, expected: int, timeout_s: float = 30.0) -> 
                 break
             now = time.monotonic()
             first = now if first is None else first
+            if last is not None:
+                max_gap = max(max_gap, now - last)
             last = now
             n += 1
             rx.receive(msg)
@@ -52,7 +55,7 @@ def receive(channel: str, port: int, expected: int, timeout_s: float = 30.0) -> 
         bus.shutdown()
     span = (last - first) if (first is not None and last is not None) else 0.0
     return {"received": n, "accepted": rx.accepted, "rejected": rx.rejected_by_reason(), "span_s": span,
-            "frames_per_s": (n - 1) / span if span > 0 else 0.0}
+            "frames_per_s": (n - 1) / span if span > 0 else 0.0, "max_gap_s": max_gap}
 
 
 def send(channel: str, port: int, seconds: float, per_cycle: int = 48, period_s: float = PERIOD_S) -> dict:
@@ -89,13 +92,18 @@ def measure(net: object, seconds: float, per_cycle: int = 48, port: int = 43117)
 
     cycles = round(seconds / PERIOD_S)
     recv = net.python_popen("hil_tests.mcast:receive", GROUP, port, cycles * per_cycle)  # type: ignore[attr-defined]
+    # The receiver at real-time priority where permitted, as the HIL processes: at normal priority a
+    # CPU-heavy job on the other core starved it and its socket buffer overflowed (7020 of 7200).
+    from hil_tests.harness import prioritise
+
+    priority = prioritise(recv.pid)
     line = recv.stdout.readline()
     if line.strip() != "READY":
         raise RuntimeError(f"receiver did not start: {line!r} {recv.stderr.read()[-1000:]}")
     sent = net.python_call("hil_tests.mcast:send", GROUP, port, seconds, per_cycle,  # type: ignore[attr-defined]
                            timeout=seconds + 30)
     got = call_result(recv, timeout=seconds + 30, target="hil_tests.mcast:receive")
-    return {"sender": sent, "receiver": got}
+    return {"sender": sent, "receiver": got, "receiver_priority": priority}
 
 
 def main(argv: list[str] | None = None) -> int:

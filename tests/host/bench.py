@@ -46,6 +46,7 @@ class Bench(threading.Thread):
         self.error: BaseException | None = None
         self.frames_from_host: list[can.Message] = []
         self.pose_enabled = True
+        self.max_gap_s = 0.0
 
     def silence(self, nn: int) -> None:
         """Drop every frame node nn sends (a broken wire to that node)."""
@@ -73,6 +74,7 @@ class Bench(threading.Thread):
                 bank.receive(msg)
                 msg = bus.recv(timeout=0.0)
             now = time.monotonic()
+            self.max_gap_s = max(self.max_gap_s, now - last)  # how long this thread was kept from running
             dt = min(now - last, 0.005)
             last = now
             mdot = bank.advance(dt, self.chamber.gauge_pa)

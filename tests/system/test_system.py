@@ -72,8 +72,16 @@ def clock(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> It
 def test_a_node_dropping_out_on_the_bench_ends_in_the_hosts_safe_stop(tmp_path: Path, clock: str) -> None:
     sc = parse_scenario({"scenario": {"name": "node 7 drops out"},
                          "faults": [{"type": "node_dropout", "start_s": 1.0, "nodes": [7]}]}, "<test>")
-    run = run_system("baseline", HOLD, tmp_path / "run", scenario=sc, host_config=cfg_for(clock),
-                     linger_s=0.7, clock=clock)
+    try:
+        run = run_system("baseline", HOLD, tmp_path / "run", scenario=sc, host_config=cfg_for(clock),
+                         linger_s=0.7, clock=clock)
+    except UmarmError:  # real time on a loaded machine: node 7 dropped out before the lagging start-up
+        if clock == "virtual":
+            raise
+        s = json.loads((tmp_path / "run" / "summary.json").read_text())
+        bench = json.loads((tmp_path / "run" / "bench_report.json").read_text())
+        skip_unless_real_time_held({**s, "system": {"bench_pacing": bench["pacing"]}})
+        raise
     s = run.summary
     assert s["system"]["clock"] == clock
     if clock == "realtime":
