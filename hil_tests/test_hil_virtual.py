@@ -189,10 +189,12 @@ def test_babbling_node_is_a_bus_fault_found_in_three_cycles(cases: CaseRunner) -
     flood = [tx for tx in case.transmissions if tx.msg.arbitration_id == EMCY_02]
     t_flood = flood[0].start
     assert s["stop_sequence"] is None and s["stop_cause"].startswith("bus fault: 24 of 24")
+    # the bus-fault rule fires in the first cycle that finds more than half (13) of the nodes lost, each
+    # by its own 3-cycle rule: the 13th earliest of the 24 loss cycles
+    assert s["stop_cycle"] == sorted(loss_cycle(case, n) for n in range(1, 25))[12], case.describe()
     assert (
-        s["stop_cycle"] == run_cycle_deadline(case, t_flood) + LOST_AFTER - 1
-        or s["stop_cycle"] == run_cycle_deadline(case, t_flood) + LOST_AFTER
-    ), case.describe()
+        run_cycle_deadline(case, t_flood) <= s["stop_cycle"] <= run_cycle_deadline(case, t_flood) + LOST_AFTER
+    )
     t_estop = first_sent(case.frames, "HOST_ESTOP")
     assert abs(t_estop - s["stop_at_s"]) <= EPS  # in the deciding cycle
     heard = {tx.name for tx in case.transmissions if tx.source == "host" and tx.start > t_flood}
