@@ -436,6 +436,9 @@ def realtime_problem(timing: dict[str, Any], pacing: dict[str, Any], rate_hz: fl
                         f"{timing.get('skipped_cycles', 0)} cycles skipped)")
     if pacing.get("max_lag_ms", 0.0) > budget_ms:
         problems.append(f"bench fell {pacing['max_lag_ms']:.1f} ms behind the wall clock")
+    sim, busy = pacing.get("sim_time_s", 0.0), pacing.get("busy_s", 0.0)
+    if sim > 0 and busy > sim:  # slower than real time for the whole run: the lag only grows
+        problems.append(f"bench needed {busy / sim:.2f} s of stepping per simulated second")
     if not problems:
         return None
     return (f"real time not held at {rate_hz:g} Hz on this machine ({'; '.join(problems)}; budget "
