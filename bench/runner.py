@@ -1,7 +1,8 @@
 """The emulated arm as one process: plant + 24 node emulators + mocap + wire model + faults, one bus.
 
 ``EmulatedArm`` is the lock-step core (no I/O): per physics step the node bank and the wire model
-advance together (``BenchBus``), the MuJoCo plant integrates with the valves' mass flow, and the mocap
+advance together (``BenchBus``; ``advance_to`` stops them at any instant inside a step), the MuJoCo
+plant integrates with the valves' mass flow, and the mocap
 emulator samples the true state, its frames passing the scenario's mocap faults. Frames for the host
 and mocap frames are collected for whoever moves them -- a test in the same process, or ``BenchRunner``.
 
@@ -40,7 +41,7 @@ from node_emulator.config import load_config
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig, MocapEmulator
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import NodeDrivenPlant, bank_for_arm
+from plant.node_coupling import bank_for_arm
 from plant.pacing import PacingReport, run_lockstep, run_realtime
 
 
@@ -56,9 +57,9 @@ class EmulatedArm:
         self.bank = bank_for_arm(self.plant.arm, load_config().with_run_seed(seed))
         # Bitrate and stuffing mode come from the scenario.
         self.bus = BenchBus(self.bank, scenario)
-        # The plant-node coupling (valve source) is the plant's; the nodes move behind the wire, stepped
-        # here through BenchBus.begin_step / advance_to / end_step so a run can stop inside a step.
-        self.coupled = NodeDrivenPlant(self.plant, self.bank, advance=self.bus.advance)
+        # The nodes' valves drive the chambers; the nodes move behind the wire, stepped here through
+        # BenchBus.begin_step / advance_to / end_step so a run can stop inside a plant step.
+        self.plant.use_valves()
         self.scenario = self.bus.faults.scenario
         self.mocap = MocapEmulator(mocap or MocapConfig(seed=seed)) if with_mocap else None
         self._mocap_out: list[MocapFrame] = []

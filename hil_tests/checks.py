@@ -33,18 +33,8 @@ def muscle_limits_kpa(arm: str = "baseline") -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(m.p_min_pa, float) * 1e-3, np.asarray(m.p_max_pa, float) * 1e-3
 
 
-# A finding of the suite (docs/hil.md, "Findings"), fixed by the host's balanced stop and the plant's
-# bounds: with one node unreachable the arm went unbalanced and the plant squeezed a chamber towards zero
-# volume. No test passes it any more; check_limits(run, finding=...) still turns such a run into an XFAIL
-# with the figures for a future finding of the same kind.
-UNBALANCED = "FINDING unbalanced arm with an unreachable node"
-
-
-def check_limits(run: HilRun, finding: str | None = None) -> None:
-    """``finding``: a measured or true pressure beyond the limits is that known finding -> XFAIL with
-    the figures (commanded pressures must be within the limits regardless)."""
-    import pytest
-
+def check_limits(run: HilRun) -> None:
+    """Commanded, measured and true pressures within each muscle's limits."""
     lo, hi = muscle_limits_kpa(run.arm)
     frames = run.host_frames()
     cmd_lo, cmd_hi = traces.commanded_range_kpa(frames)
@@ -59,12 +49,6 @@ def check_limits(run: HilRun, finding: str | None = None) -> None:
                           f"{cmd_lo[bad]}..{cmd_hi[bad]} kPa vs {lo[bad]}..{hi[bad]}; {run.describe()}")
     over_meas = np.flatnonzero(np.nan_to_num(meas) > hi)
     over_true = np.flatnonzero(true > hi)
-    if finding is not None and (over_meas.size or over_true.size):
-        worst = np.argsort(-true)[:3].tolist()
-        run.extra["finding"] = (f"{finding}: measured max {np.nanmax(meas):.1f} kPa, true max "
-                                f"{true.max():.0f} kPa (limit {hi.max():g}), muscles {worst}")
-        run.write_metrics()
-        pytest.xfail(f"{run.extra['finding']}; run folder {run.run_dir}")
     assert not over_meas.size, f"measured beyond the limit, muscles {over_meas.tolist()}; {run.describe()}"
     assert not over_true.size, (f"true chamber pressure beyond the limit, muscles {over_true.tolist()} "
                                 f"({true[over_true]} kPa); {run.describe()}")
