@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import NoReturn
 
 from host.errors import UmarmError
 
@@ -37,6 +38,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class _SubcommandParser(argparse.ArgumentParser):
+    """A subcommand's parser: a bad option is one line and exit 2, like every other user error (the
+    usage is one ``--help`` away), not argparse's usage block followed by the message."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="umarm",
@@ -46,6 +55,14 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (_module, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
     return parser
+
+
+_RUN_FOLDER = "host.logging.run_folder"
+
+
+def _run_folders_created() -> int:
+    module = sys.modules.get(_RUN_FOLDER)
+    return module.created_mark() if module is not None else 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,17 +78,30 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     module_name, help_text = COMMANDS[name]
     module = importlib.import_module(module_name)
-    sub = argparse.ArgumentParser(prog=f"umarm {name}", description=help_text)
+    sub = _SubcommandParser(prog=f"umarm {name}", description=help_text)
     module.add_arguments(sub)
-    args = sub.parse_args(argv[1:])
     try:
-        return int(module.run(args) or 0)
+        args = sub.parse_args(argv[1:])
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line): the code, as from a run
+        return exc.code if isinstance(exc.code, int) else 2
+    # Run folders are made by host.logging.run_folder, imported only by the commands that record
+    # something (importing it here would load python-can and numpy for every ``umarm --help``).
+    mark = _run_folders_created()
+    code = 1  # a traceback leaves exit code 1
+    try:
+        code = int(module.run(args) or 0)
+        return code
     except UmarmError as exc:
         print(f"umarm {name}: error: {exc}", file=sys.stderr)
-        return exc.exit_code
+        code = exc.exit_code
+        return code
     except KeyboardInterrupt:
         print(f"umarm {name}: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+        return code
+    finally:
+        if code != 0 and (folders := sys.modules.get(_RUN_FOLDER)) is not None:
+            folders.remove_empty_since(mark)  # a failed start leaves no empty run folder behind
 
 
 if __name__ == "__main__":

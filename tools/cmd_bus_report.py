@@ -17,6 +17,7 @@ import cantools
 
 from dbc.protocol import load_dbc
 from host.errors import ConfigError, UmarmError
+from tools.argtypes import non_negative_float, positive_float
 from tools.bus_budget import BudgetResult, Frame, analyse, highest_feasible_rate
 
 
@@ -103,11 +104,11 @@ def _table(result: BudgetResult, rate_hz: float, best_hz: float) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dbc", default=None, help="DBC file (default: the packaged dbc/umarm.dbc)")
-    parser.add_argument("--bitrate", type=float, default=None,
+    parser.add_argument("--bitrate", type=positive_float, default=None,
                         help="bus bitrate in bit/s (default: the DBC's Baudrate, else 1000000)")
-    parser.add_argument("--rate-hz", type=float, default=None,
+    parser.add_argument("--rate-hz", type=positive_float, default=None,
                         help="control rate in Hz (default: the DBC's UmarmControlRateHz, else 150)")
-    parser.add_argument("--jitter-ms", type=float, default=0.0,
+    parser.add_argument("--jitter-ms", type=non_negative_float, default=0.0,
                         help="queuing jitter of every periodic message in ms (default 0)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 

@@ -8,11 +8,14 @@ from __future__ import annotations
 import argparse
 import json
 
+from tools.argtypes import positive_float, positive_int
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", default="baseline", help="arm morphology (built-in name or TOML path)")
-    p.add_argument("--iterations", type=int, default=3000, help="controller steps to time (default 3000)")
-    p.add_argument("--rate-hz", type=float, default=150.0)
+    p.add_argument("--iterations", type=positive_int, default=3000,
+                   help="controller steps to time (default 3000)")
+    p.add_argument("--rate-hz", type=positive_float, default=150.0)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--lockstep",

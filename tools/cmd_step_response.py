@@ -13,17 +13,19 @@ import json
 from host.errors import UmarmError
 from node_emulator.config import load_config
 from node_emulator.step_response import OVERSHOOT_GOAL, SS_ERROR_GOAL_KPA, step_response
+from tools.argtypes import positive_float
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="node parameter TOML (default: the packaged one)")
     parser.add_argument("--from-kpa", type=float, default=50.0, help="initial target, gauge kPa")
     parser.add_argument("--to-kpa", type=float, default=250.0, help="step target, gauge kPa")
-    parser.add_argument("--volume-ml", type=float, default=None,
+    parser.add_argument("--volume-ml", type=positive_float, default=None,
                         help="fixed chamber volume (default: the arm muscle volume, [chamber] arm)")
     parser.add_argument("--nodes", default="1,9",
                         help="comma-separated node numbers (default 1,9: high-flow, standard)")
-    parser.add_argument("--duration-s", type=float, default=1.5, help="simulated time after the step")
+    parser.add_argument("--duration-s", type=positive_float, default=1.5,
+                        help="simulated time after the step")
     parser.add_argument("--json", action="store_true", help="machine-readable output")
 
 

@@ -95,7 +95,7 @@ def test_bus_report_table_shows_the_highest_rate(capsys) -> None:
 
 def test_bus_report_rejects_bad_arguments(capsys, tmp_path: Path, dbc_text: str) -> None:
     assert main(["bus-report", "--rate-hz", "0"]) == 2
-    assert "--rate-hz must be > 0" in capsys.readouterr().err
+    assert "argument --rate-hz: expected a number > 0, got '0'" in capsys.readouterr().err
     edited = tmp_path / "no_gap.dbc"
     edited.write_text(dbc_text.replace('BA_ "GenMsgDelayTime" BO_ 0 20;', ""), encoding="ascii")
     assert main(["bus-report", "--dbc", str(edited)]) == 2
