@@ -6,8 +6,9 @@
 
 One process: MuJoCo plant + 24 node emulators + motion-capture emulation + bus timing model + the
 scenario's faults, on ONE bus handle, paced to the wall clock. At the end (``--seconds``, the scenario's
-``duration_s``, or Ctrl-C) it prints a summary and, with ``--out``, writes ``bench_report.json`` and the
-bench-side CAN trace ``bench_trace.asc`` into that folder. Every input is checked before the bus opens.
+``duration_s``, Ctrl-C or SIGTERM) it prints a summary and, with ``--out``, writes ``bench_report.json``
+and the bench-side CAN trace ``bench_trace.asc`` into that folder. Every input is checked before the bus
+opens.
 """
 
 from __future__ import annotations
@@ -15,6 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
+import threading
+from collections.abc import Callable
+
+from tools.argtypes import non_negative_float, positive_float
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,13 +31,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="arm morphology: a built-in name (baseline, s_curve) or a TOML path")
     p.add_argument("--scenario", help="scenario TOML with the faults to inject (bench/scenarios/*.toml)")
     p.add_argument("--pose", help="send motion-capture datagrams to udp://127.0.0.1:PORT (default: none)")
-    p.add_argument("--seconds", type=float,
+    p.add_argument("--seconds", type=positive_float,
                    help="run this long (default: the scenario's duration_s, else until Ctrl-C)")
     p.add_argument("--out", help="folder for bench_report.json and bench_trace.asc")
-    p.add_argument("--wait-for-host", type=float, default=0.0, metavar="SECONDS",
+    p.add_argument("--wait-for-host", type=non_negative_float, default=0.0, metavar="SECONDS",
                    help="start the simulation only when the host's first frame arrives (give up after "
                         "SECONDS; default 0 = start at once)")
     p.add_argument("--json", action="store_true", help="print the full report as JSON")
+
+
+def _sigterm_as_ctrl_c() -> Callable[[], None]:
+    """Make SIGTERM end the run as Ctrl-C does (the report written, exit 0), as ``umarm host`` treats
+    SIGINT and SIGTERM alike: a harness or a service manager stops the bench with SIGTERM. Returns the
+    function that puts the previous handler back. A no-op outside the main thread (no signals there)."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def on_sigterm(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    return lambda: signal.signal(signal.SIGTERM, previous)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,18 +85,20 @@ def run(args: argparse.Namespace) -> int:
     sender = MocapSender(pose[1], pose[0]) if pose else None
     trace = CanTrace(out / "bench_trace.asc") if out else None
     runner = BenchRunner(arm, bus, sender, trace)
-    # One line when the bus is open: harnesses wait for it before starting the host.
-    print(f"umarm bench: running on {args.bus}, scenario {arm.scenario.name!r}"
-          + ("" if math.isinf(seconds) else f", {seconds:g} s") + (f", mocap to {args.pose}" if pose else ""),
-          flush=True)
     interrupted = False
+    restore_sigterm = _sigterm_as_ctrl_c()  # before the line below: a harness may SIGTERM right after it
     try:
+        # One line when the bus is open: harnesses wait for it before starting the host.
+        print(f"umarm bench: running on {args.bus}, scenario {arm.scenario.name!r}"
+              + ("" if math.isinf(seconds) else f", {seconds:g} s")
+              + (f", mocap to {args.pose}" if pose else ""), flush=True)
         if args.wait_for_host > 0 and not runner.wait_for_host(args.wait_for_host):
             raise UmarmError(f"--wait-for-host {args.wait_for_host:g}: no frame from a host on {args.bus}")
         runner.run_chunks(seconds, 1.0)  # chunks of 1 s so Ctrl-C ends a run cleanly with its report
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        restore_sigterm()
         bus.shutdown()
         if sender is not None:
             sender.close()
