@@ -9,6 +9,7 @@ real arm and to the emulated nodes on ``virtual`` or ``udp_multicast``. Every fr
 from __future__ import annotations
 
 import asyncio
+import errno
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -75,7 +76,23 @@ def open_bus(text: str, bitrate: int | None = None) -> can.BusABC:
             return UnixDatagramBus(channel=spec.channel)
         return can.Bus(**kwargs)
     except Exception as exc:  # python-can raises many types (OSError, CanError, ImportError, ValueError)
+        if spec.interface == "socketcan" and _no_address_family(exc):
+            raise BusError(
+                f"--bus {spec}: cannot open the bus: this kernel has no SocketCAN (CONFIG_CAN; "
+                "socket(AF_CAN) says 'Address family not supported'); use unix:DIR (e.g. "
+                "unix:/tmp/umarm-bus) between processes of this machine, virtual[:NAME] inside one "
+                "process, or udp_multicast only inside a private network namespace (docs/bench.md)"
+            ) from None
         raise BusError(f"--bus {spec}: cannot open the bus: {type(exc).__name__}: {exc}") from None
+
+
+def _no_address_family(exc: BaseException | None) -> bool:
+    """True if ``exc`` (or what it wraps) is EAFNOSUPPORT: the kernel knows no such socket family."""
+    while exc is not None:
+        if isinstance(exc, OSError) and exc.errno == errno.EAFNOSUPPORT:
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 class TxRx:
