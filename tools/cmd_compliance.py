@@ -17,6 +17,10 @@ import numpy as np
 from host.errors import UmarmError
 from host.model import ArmModel, ModelState, load_arm
 
+# One unit for J_c in the table and the JSON: kPa, like every pressure a user sees.
+JC_UNIT = ("m/N per kPa of leading pressure; rows [C00, C11, C22, C10, C20, C21], columns the 12 leading "
+           "muscles")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm", default="baseline", help="baseline, s_curve or a morphology TOML path")
@@ -70,9 +74,10 @@ def _report(arm: ArmModel, st: ModelState) -> dict[str, object]:
         "energy_J": st.energy_J,
         "J": st.J.tolist(),
         "K_q": st.K_q.tolist(),
-        "J_c": st.J_c.tolist(),
-        "units": {"C_x": "m/N", "J": "m/rad", "K_q": "N m/rad",
-                  "J_c": "m/N per Pa of leading pressure, rows [C00, C11, C22, C10, C20, C21]"},
+        # per kPa, as the table and every user-facing pressure (the model works in Pa internally)
+        "J_c": (st.J_c * 1e3).tolist(),
+        "units": {"C_x": "m/N", "J": "m/rad", "K_q": "N m/rad", "pressures_kPa": "kPa (gauge)",
+                  "J_c": JC_UNIT},
     }
 
 
@@ -93,7 +98,7 @@ def _table(arm: ArmModel, st: ModelState) -> str:
         "principal compliances (m/N), ascending: "
         + " ".join(format(x, ".4e") for x in st.principal_compliance) + f"   isotropy {iso:.4f}",
         "K_q diagonal (N m/rad): " + " ".join(format(x, ".2f") for x in np.diag(st.K_q)),
-        "J_c (m/N per kPa), rows [C00, C11, C22, C10, C20, C21]:", _matrix(st.J_c * 1e3 + 0.0, "10.2e"),
+        f"J_c ({JC_UNIT}):", _matrix(st.J_c * 1e3 + 0.0, "10.2e"),
     ]
     return "\n".join(lines)
 

@@ -23,7 +23,7 @@ from experiments.replay import SOURCES, ReplayResult, run_replay, skeleton_point
 from experiments.replay_recording import write_replay_recording
 from host.logging import RunFolder, write_summary
 from host.model import load_arm
-from tools.plotting import plot_folder
+from tools.plotting import add_plot_option, plot_folder, save_figure
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="regulators", choices=SOURCES,
                         help="node regulators (default) or ideal pressure sources")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    parser.add_argument("--plot", metavar="DIR", help="write replay.png here")
+    add_plot_option(parser, "replay.png", "recorded vs simulated angle of each of the 12 joint axes")
     parser.add_argument("--out", metavar="DIR",
                         help="run folder for replay.rrd and replay.json (default runs/replay-<UTC time>)")
 
@@ -46,6 +46,8 @@ def _progress(done: float, total: float) -> None:
 
 def run(args: argparse.Namespace) -> int:
     arm = load_arm(args.arm)
+    if args.plot is not None:
+        plot_folder(args.plot)  # before the replay, not after it
     res = run_replay(arm, args.trace, args.state, args.source, _progress)
     if sys.stderr.isatty():
         print(file=sys.stderr)
@@ -69,8 +71,8 @@ def run(args: argparse.Namespace) -> int:
         "run_dir": str(folder),
         "rrd": str(rrd),
     }
-    if args.plot:
-        out["plot"] = str(_plot(Path(args.plot), res))
+    if args.plot is not None:
+        out["plot"] = str(_plot(args.plot, res))
     write_summary(folder / "replay.json", out)
     if args.json:
         print(json.dumps(out))
@@ -100,14 +102,11 @@ def _plot(folder: Path, res: ReplayResult) -> Path:
         ax.plot(res.t, res.q_recorded[:, k], color="tab:blue", lw=1, label="recorded")
         ax.plot(res.t, res.q_simulated[:, k], color="tab:orange", lw=1, label="simulated")
         ax.set_title(f"q{k} (joint {k // 2}, axis {k % 2}), RMSE {res.joint_rmse_rad[k]:.4f} rad", fontsize=9)
-        ax.set_ylabel("rad")
+        ax.set_ylabel(f"q{k} [rad]")
         if k == 0:
-            ax.legend(loc="upper right", fontsize=8)
+            ax.legend(loc="best", fontsize=8)
     for ax in axes[-1]:
-        ax.set_xlabel("time (s, trace clock)")
+        ax.set_xlabel("t [s] (trace clock)")
     fig.suptitle(f"pressure-target replay ({res.source}): simulated vs recorded joint angles")
     fig.tight_layout()
-    path = folder / "replay.png"
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return save_figure(fig, folder / "replay.png")

@@ -77,6 +77,10 @@ def test_cli_json_plot_and_recording(bench_run, tmp_path, capsys) -> None:
     out = json.loads(capsys.readouterr().out)
     assert len(out["joint_rmse_rad"]) == 12 and out["source"] == "regulators"
     assert (tmp_path / "replay.png").stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(tmp_path / "replay.png") as im:
+        assert round(im.info["dpi"][0]) >= 150  # fit for a report, like every --plot figure
     assert json.loads((out_dir / "replay.json").read_text())["joint_rmse_rad"] == out["joint_rmse_rad"]
     # the recording holds both arms and every joint curve at every matched cycle (read back with rerun)
     rows: dict[str, int] = {}

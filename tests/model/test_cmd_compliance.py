@@ -41,8 +41,19 @@ def test_explicit_q_and_p_on_the_s_curve(capsys: pytest.CaptureFixture[str]) -> 
     out = _json(capsys, "--arm", "s_curve", "--q", *map(str, q), "--p", *map(str, p))
     st = load_arm("s_curve").evaluate(np.array(q), np.array(p) * 1e3)
     np.testing.assert_allclose(out["tip_m"], st.tip)
-    np.testing.assert_allclose(out["J_c"], st.J_c)
+    np.testing.assert_allclose(out["J_c"], st.J_c * 1e3)  # per kPa, as the table
     assert out["pressures_kPa"] == pytest.approx(p)
+
+
+def test_j_c_has_one_unit_labelled_in_the_table_and_the_json(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys)
+    assert out["units"]["J_c"].startswith("m/N per kPa of leading pressure")
+    assert main(["compliance"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("J_c ("))
+    assert lines[k] == f"J_c ({out['units']['J_c']}):"
+    table = np.array([[float(x) for x in ln.split()] for ln in lines[k + 1:k + 7]])
+    np.testing.assert_allclose(table, out["J_c"], rtol=5e-3, atol=1e-12)  # the same numbers, same unit
 
 
 def test_no_gravity_gives_the_block_diagonal_actuator_stiffness(capsys: pytest.CaptureFixture[str]) -> None:
