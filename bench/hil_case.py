@@ -18,6 +18,7 @@ the faults, the task the host runs meanwhile and the verdicts -- and ``umarm hil
     detect_cycles_min = 3          # of faults[detect_fault] (default 0): cycles from its start to the stop
     detect_cycles_max = 4
     lost_nodes = [7]               # exactly the nodes the host marked lost
+    node_faults = ["lost VALVE_07"]  # exactly the host's node-fault lines (summary node_faults.degraded)
     tip_rmse_mm_max = 15.0
     deadline_misses = 0
     limit_violations = 0           # checked in every case unless given (no pressure beyond its limits)
@@ -47,8 +48,8 @@ from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
 
 KEYS = ("exit_code", "stop_cause", "estop_reason", "rate_hz", "cycles", "deadline_misses", "loop_rate_hz",
         "supervision_lost_after_cycles", "detections", "max_chamber_kpa", "limit_violations",
-        "frames_unaccounted", "faults", "tip_rmse_mm", "trace_sha256", "sim_time_s", "wall_time_s", "run_dir",
-        "expectations")
+        "frames_unaccounted", "faults", "node_faults", "tip_rmse_mm", "trace_sha256", "sim_time_s",
+        "wall_time_s", "run_dir", "expectations")
 DEFAULT_TASK = {"task": {"name": "hil-hold"}, "trajectory": {"kind": "hold", "duration_s": 4.0}}
 ALWAYS = {"limit_violations": 0, "frames_unaccounted": 0}  # safety invariants of every case
 
@@ -69,7 +70,7 @@ _EXPECT: dict[str, tuple[type, ...]] = {
     "exit_code": (int,), "stop_cause_contains": (str,), "estop_reason": (str,),
     "detect_cycles_min": (int, float), "detect_cycles_max": (int, float), "detect_fault": (int,),
     "lost_nodes": (list,), "tip_rmse_mm_max": (int, float), "deadline_misses": (int,),
-    "limit_violations": (int,), "frames_unaccounted": (int,),
+    "limit_violations": (int,), "frames_unaccounted": (int,), "node_faults": (list,),
 }
 
 
@@ -103,6 +104,8 @@ def parse_case(sc: Scenario, source: str) -> HilCase:
             raise exp.fail(key, value, " or ".join(k.__name__ for k in kinds))
         if key == "lost_nodes" and not all(isinstance(n, int) and 1 <= n <= 24 for n in value):
             raise exp.fail(key, value, "a list of node numbers 1..24")
+        if key == "node_faults" and not all(isinstance(n, str) for n in value):
+            raise exp.fail(key, value, "a list of the host's node-fault lines (summary node_faults.degraded)")
         if key == "estop_reason" and value not in ("none", "UNSPECIFIED", "OPERATOR", "SUPERVISION",
                                                    "HOST_FAULT", "COMM_LOSS"):
             raise exp.fail(key, value, "an EstopReason name or \"none\"")
@@ -171,8 +174,8 @@ def check(case: HilCase, figures: dict[str, Any]) -> list[dict[str, Any]]:
         elif key in ("detect_cycles_min", "detect_cycles_max"):
             got = det.get("detect_cycles")
             ok = got is not None and (got >= want if key.endswith("min") else got <= want)
-        elif key == "lost_nodes":
-            got = figures["lost_nodes"]
+        elif key in ("lost_nodes", "node_faults"):
+            got = figures[key]
             ok = sorted(got) == sorted(want)
         elif key == "tip_rmse_mm_max":
             got = figures["tip_rmse_mm"]
@@ -274,6 +277,7 @@ def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
         "limit_violations": limit_violations(frames, lo, hi, bench.get("true_limit_violations", 0)),
         "frames_unaccounted": unaccounted,
         "faults": bench["faults"]["counts"],
+        "node_faults": s["node_faults"]["degraded"],
         "tip_rmse_mm": s["metrics"]["tip_rmse_mm"],
         "trace_sha256": trace_digest(res.trace),
         "sim_time_s": bench["sim_time_s"],

@@ -178,6 +178,9 @@ class BenchRunner:
         self._last_arrival = -math.inf  # simulation time of the previous frame from the host
         self.pacing: dict[str, float] = {}  # figures of the last run_chunks
         self._frames = arm.bus.frames
+        # The trace's one clock: this process's monotonic clock in seconds since the runner was made,
+        # stamped on arrival and on send (a received frame's own timestamp is the sender's clock).
+        self._trace_t0 = time.monotonic()
 
     def step(self) -> None:
         arm, bus, trace = self.arm, self.bus, self.trace
@@ -193,7 +196,7 @@ class BenchRunner:
             self.frames_to_bus += 1
             self._error_echoes_due += msg.is_error_frame
             if trace is not None:
-                trace(can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
+                trace(can.Message(timestamp=self._trace_clock(), arbitration_id=msg.arbitration_id,
                                   is_extended_id=msg.is_extended_id, is_error_frame=msg.is_error_frame,
                                   data=msg.data, dlc=msg.dlc, is_rx=False))
         frames = arm.take_mocap()
@@ -213,7 +216,9 @@ class BenchRunner:
             return False
         self.frames_from_bus += 1
         if self.trace is not None:
-            self.trace(msg)
+            self.trace(can.Message(timestamp=self._trace_clock(), arbitration_id=msg.arbitration_id,
+                                   is_extended_id=msg.is_extended_id, is_error_frame=msg.is_error_frame,
+                                   data=msg.data, dlc=msg.dlc, is_rx=True))
         # Never before the previous frame: the bus delivered them in this order, and each run re-anchors
         # the epoch, so after a lag a later frame could otherwise map to an earlier time and overtake one
         # of its own ID on the wire (a counter error the host never made).
@@ -222,6 +227,9 @@ class BenchRunner:
         self._last_arrival = t
         self.arm.from_host(msg, t)
         return True
+
+    def _trace_clock(self) -> float:
+        return time.monotonic() - self._trace_t0
 
     def wait_for_host(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> bool:
         """Block (no CPU, simulation time stopped) until the host's first frame arrives; True if it did.

@@ -21,7 +21,9 @@ Two clocks (docs/bench.md):
   UDP port: transport, process boundaries and wake-up latency are real, and so is the machine's load.
 
 Run folder (``host.logging.run_folder.RunFolder``): the host's files (``can_trace.asc``, ``state.csv``,
-``run.rrd``, ``events.log``, ``summary.json``) plus ``bench_report.json``; ``summary.json`` gains a
+``run.rrd``, ``events.log``, ``summary.json``) plus ``bench_report.json`` and ``bench_trace.asc`` (the
+bench's view of the bus: the wire's in virtual time, the child process's on ``unix:`` in real time, each
+on one clock); ``summary.json`` gains a
 ``system`` section (clock, achieved loop rate, measured bus load, bench pacing or simulation speed).
 """
 
@@ -97,13 +99,14 @@ class _BenchProcess:
     """
 
     def __init__(self, arm: ArmModel, scenario: Scenario | None, bus_dir: Path, pose_port: int,
-                 chunk_s: float = 0.25) -> None:
+                 chunk_s: float = 0.25, trace_path: Path | None = None) -> None:
         # beside the sockets (the bus ignores other names), so removing the directory removes them too
         self._spec_path = bus_dir / "bench-spec.pkl"
         self._report_path = bus_dir / "bench-report.json"
         with open(self._spec_path, "wb") as fh:
             pickle.dump({"arm": arm, "scenario": scenario, "bus_dir": str(bus_dir), "pose_port": pose_port,
-                         "report_path": str(self._report_path), "chunk_s": chunk_s}, fh)
+                         "report_path": str(self._report_path), "chunk_s": chunk_s,
+                         "trace_path": None if trace_path is None else str(trace_path)}, fh)
         self._proc: subprocess.Popen[bytes] | None = None
         self.error: BaseException | None = None
         self._report: dict[str, Any] | None = None
@@ -193,12 +196,16 @@ def bench_child_main(spec_path: str) -> int:
     threading.Thread(target=lifeline, name="umarm-bench-lifeline", daemon=True).start()
     t0 = time.thread_time()
     out: dict[str, Any] = {"host_seen": False, "error": None, "report": None}
-    runner = bus = sender = None
+    runner = bus = sender = trace = None
     try:
         emulated = EmulatedArm(spec["arm"], spec["scenario"])
         sender = MocapSender(spec["pose_port"])
         bus = open_bus(f"unix:{spec['bus_dir']}", emulated.bus.protocol.bitrate)
-        runner = BenchRunner(emulated, bus, sender)
+        if spec.get("trace_path"):
+            from host.logging.can_trace import CanTrace
+
+            trace = CanTrace(Path(spec["trace_path"]))
+        runner = BenchRunner(emulated, bus, sender, trace)
         print("ready", flush=True)
         # nothing else goes down the pipe: nobody reads it any more, and a full pipe would block us
         sys.stdout.flush()
@@ -223,6 +230,9 @@ def bench_child_main(spec_path: str) -> int:
         if sender is not None:
             with contextlib.suppress(Exception):
                 sender.close()
+        if trace is not None:
+            with contextlib.suppress(Exception):
+                trace.close()
         tmp = spec["report_path"] + ".tmp"
         with open(tmp, "w", encoding="utf-8") as fh:
             json.dump(out, fh)
@@ -252,7 +262,8 @@ def run_system(
     cheap. ``linger_s`` keeps the bench running that long after the host returned (what the nodes do on
     their own after a safe stop: watchdogs, venting). ``seed`` replaces the scenario's seed.
     ``keep_transmissions`` (virtual time): keep every frame the wire carried (``SystemRun.transmissions``)
-    and write them as ``bench_trace.asc``. A bad arm, task, scenario or option raises ``UmarmError``
+    and write them as ``bench_trace.asc`` (real time: the bench process always writes its own). A bad
+    arm, task, scenario or option raises ``UmarmError``
     before anything runs. In real time the child process is stopped and joined, and its bus directory
     removed, on every exit path.
     """
@@ -273,10 +284,8 @@ def run_system(
     if install_signals is None:
         install_signals = threading.current_thread() is threading.main_thread()
     total = task_obj.duration_s if duration_s is None else duration_s
-    cycle_times: list[float] = []
 
     def on_cycle(app: HostApp) -> None:
-        cycle_times.append(app.now())
         if progress is not None:
             progress(app.run_cycles / app.rate_hz, total)
 
@@ -288,7 +297,7 @@ def run_system(
     run = (_run_virtual if clock == "virtual" else _run_realtime)(
         arm_model, sc, folder, make_host, linger_s, keep_transmissions)
     summary = json.loads(folder.summary.read_text(encoding="utf-8"))
-    summary["system"] = {"clock": clock, **system_figures(cycle_times, run.report), **run.system}
+    summary["system"] = {"clock": clock, **system_figures(summary, run.report), **run.system}
     write_summary(folder.summary, summary)
     rrd = folder.recording if folder.recording.exists() else None
     return SystemRun(run.exit_code, folder.root, summary, folder.can_trace(cfg.logging.trace_format), rrd,
@@ -391,7 +400,7 @@ def _run_realtime(arm: ArmModel, sc: Scenario | None, folder: RunFolder,
         host_bus = open_bus(f"unix:{bus_dir}", proto.bitrate)
         app = make_host(host_bus, pose)
         try:
-            bench = _BenchProcess(arm, sc, bus_dir, pose.port)
+            bench = _BenchProcess(arm, sc, bus_dir, pose.port, trace_path=folder.root / "bench_trace.asc")
             bench.start()
             assert isinstance(host_bus, UnixDatagramBus)
             if not host_bus.wait_for_peers(1, WAIT_FOR_HOST_S):
@@ -454,14 +463,12 @@ def _bus_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="umarm-bus-", dir=base))
 
 
-def system_figures(cycle_times: list[float], bench_report: dict[str, Any]) -> dict[str, Any]:
-    """Achieved loop rate (from the host's cycle instants), measured bus load and bench pacing."""
-    n = len(cycle_times)
-    span = cycle_times[-1] - cycle_times[0] if n > 1 else 0.0
+def system_figures(summary: dict[str, Any], bench_report: dict[str, Any]) -> dict[str, Any]:
+    """The host's achieved loop rate (its own figure), the measured bus load and the bench's pacing."""
     wire = bench_report["wire"]
     return {
-        "loop_rate_hz": round((n - 1) / span, 3) if span > 0 else None,
-        "control_cycles": n,
+        "loop_rate_hz": summary["timing"]["loop_rate_hz"],
+        "control_cycles": summary["metrics"]["control_cycles"],
         "bus_load": wire["load"],
         "bus_stuffing": wire["stuffing"],
         "bench_pacing": bench_report.get("pacing", {}),

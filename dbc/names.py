@@ -76,6 +76,27 @@ class FaultFlag(IntFlag):
     TARGET_CLAMPED = 1 << 7
 
 
+
+def fault_names(flags: int) -> list[str]:
+    """The set bits of a ``fault_flags`` byte by name (``WATCHDOG_HOLD``), lowest bit first.
+
+    Why names: an operator reading ``0x04`` must look up the bit order; the names are the DBC's
+    ``EmcyErrorCode`` value-table names (``node_emulator.firmware`` maps each bit to its code by name)."""
+    return [f.name for f in FaultFlag if int(flags) & int(f) and f.name is not None]
+
+
+def describe_flags(flags: int) -> str:
+    """``fault_flags`` for a log line: ``"WATCHDOG_HOLD, TARGET_CLAMPED"``, or ``"none"``."""
+    return ", ".join(fault_names(flags)) or "none"
+
+
+def emcy_code_name(code: int) -> str:
+    """An EMCY ``error_code`` by its value-table name, ``UNKNOWN(n)`` for a value outside the table."""
+    try:
+        return EmcyErrorCode(int(code)).name
+    except ValueError:
+        return f"UNKNOWN({int(code)})"
+
 # The value tables the DBC must carry, signal by signal (checked by dbc.schema).
 # Keyed by (message kind, signal), the kind being the name without its _nn / _k suffix.
 ENUM_SIGNALS: dict[tuple[str, str], type[IntEnum]] = {

@@ -63,8 +63,7 @@ def figure8_task(cycles: float | None = None, period_s: float | None = None, set
 
 def tracking_start_s(task: Task) -> float:
     """When the first full-amplitude loop (and the profile switching) starts."""
-    traj = task.trajectory
-    return float(getattr(traj, "settle_s", 0.0) + getattr(traj, "lead_in_s", 0.0))
+    return task.scored_from_s
 
 
 @dataclass
@@ -91,21 +90,6 @@ def read_series(state_csv: Path) -> Series:
         energy_j=col("energy_j"), x=np.stack([col(f"x_{a}") for a in "xyz"], axis=1),
         x_d=np.stack([col(f"x_d_{a}") for a in "xyz"], axis=1), profile=[r["profile"] for r in rows],
     )
-
-
-def figures(s: Series, t_from: float) -> dict[str, float]:
-    """Tip RMSE (mm), mean compliance error, mean system energy (J) over t >= t_from."""
-    m = s.t >= t_from
-    if not m.any():
-        raise UmarmError(f"no control cycle after the tracking start {t_from:g} s (run too short)")
-    ce = s.compliance_err[m]
-    ce = ce[np.isfinite(ce)]
-    return {
-        "position_rmse_mm": float(np.sqrt(np.mean(s.tip_err_mm[m] ** 2))),
-        "position_error_max_mm": float(np.max(s.tip_err_mm[m])),
-        "compliance_error": float(np.mean(ce)) if ce.size else float("nan"),
-        "energy_J_mean": float(np.mean(s.energy_j[m])),
-    }
 
 
 @dataclass
@@ -147,12 +131,14 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
         if strategy is not None:
             strategy.close()
     series = read_series(res.state_log)
-    try:
-        fig: dict[str, Any] = figures(series, tracking_start_s(task))
-    except UmarmError:  # the host stopped before the tracking phase (a fault): its whole-run figures
-        m = res.summary["metrics"]
-        fig = {"position_rmse_mm": m["tip_rmse_mm"], "position_error_max_mm": m["tip_error_max_mm"],
-               "compliance_error": m["compliance_error_mean"], "energy_J_mean": m["system_energy_mean_j"]}
+    # the host's own figures (one definition): over the scored window, or the whole run when it
+    # stopped before that window began (a fault)
+    m = res.summary["metrics"]
+    f = m if m["scored_cycles"] else m["whole_run"]
+    fig: dict[str, Any] = {
+        "position_rmse_mm": f["tip_rmse_mm"], "position_error_max_mm": f["tip_error_max_mm"],
+        "compliance_error": f["compliance_error_mean"], "energy_J_mean": f["system_energy_mean_j"],
+        "figures_over": f"t >= {m['scored_from_s']:g} s" if m["scored_cycles"] else "whole run"}
     system = res.summary.get("system", {})
     updates = res.summary.get("compliance_updates")
     cycles = res.summary["metrics"]["control_cycles"]

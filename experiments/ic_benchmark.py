@@ -47,7 +47,8 @@ class BenchmarkResult:
             "iterative": it,
             "global": gl,
             "time_ratio": it["solve_time_ms"] / gl["solve_time_ms"],
-            "start_compliance_error_pct": 100.0 * float(np.mean([t.start_error for t in self.transitions])),
+            # compliance errors are fractions (0.05 = 5 %), as in every summary.json; the table prints %
+            "start_compliance_error_mean": float(np.mean([t.start_error for t in self.transitions])),
             "settings": {
                 "max_steps": self.cfg.max_steps, "tol_x_m": self.cfg.tol_x_m, "tol_c": self.cfg.tol_c,
                 "tol_e": self.cfg.tol_e, "de_maxiter": self.cfg.de_maxiter, "de_popsize": self.cfg.de_popsize,
@@ -61,8 +62,8 @@ class BenchmarkResult:
         sols = [getattr(t, which) for t in self.transitions]
         scores = [getattr(t, which.rstrip("_") + "_score") for t in self.transitions]
         out = {
-            "compliance_error_pct": 100.0 * float(np.mean([s.compliance_error for s in scores])),
-            "compliance_error_pct_median": 100.0 * float(np.median([s.compliance_error for s in scores])),
+            "compliance_error_mean": float(np.mean([s.compliance_error for s in scores])),
+            "compliance_error_median": float(np.median([s.compliance_error for s in scores])),
             "solve_time_ms": 1e3 * float(np.mean([s.solve_time_s for s in sols])),
             "solve_time_ms_median": 1e3 * float(np.median([s.solve_time_s for s in sols])),
             "energy_J": float(np.mean([s.energy_J for s in scores])),

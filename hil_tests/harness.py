@@ -197,6 +197,7 @@ class HilRun:
                 "host_metrics": self.host_summary.get("metrics", {}),
                 "host_timing": self.host_summary.get("timing", {}),
                 "host_can": self.host_summary.get("can", {}),
+                "host_node_faults": self.host_summary.get("node_faults", {}),
                 "bus_load": wire.get("load"), "latency": wire.get("latency", {}),
                 "bench_pacing": self.bench_report.get("pacing", {}),
                 "faults": self.bench_report.get("faults", {}),

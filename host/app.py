@@ -49,7 +49,7 @@ from host.model.arm import ArmModel
 from host.pose_source import PoseSource
 from host.scheduler import Scheduler, Tick
 from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
-from host.supervision import NodeSupervisor, state_name
+from host.supervision import NodeSupervisor, node_fault_report, state_name
 from host.tasks.reach import check_reachable
 from host.tasks.spec import Task
 
@@ -113,7 +113,8 @@ class HostApp:
             pose.clock = self.now
         self.controller = None if listen_only else Controller(arm, task, cfg.controller, rate_hz)
         self.sched = Scheduler(rate_hz, spin_s=cfg.spin_s)
-        self.metrics = RunMetrics()
+        self.metrics = RunMetrics(scored_from_s=task.scored_from_s)
+        self._cycle_span_s = (0.0, 0.0)  # host time of the first and the last control cycle run
         self.state_log = StateLog(run_folder.state_log) if run_folder and not listen_only else None
         self.recording = None
         if run_folder and cfg.logging.rrd and not listen_only:
@@ -328,6 +329,7 @@ class HostApp:
             ctl.diagnose(out, meas)
             self.p_cmd_pa = out.p_cmd
             self.run_cycles += 1
+            self._cycle_span_s = (self._cycle_span_s[0] if self.run_cycles > 1 else self.now(), self.now())
             self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
             if self.on_cycle is not None:
                 self.on_cycle(self)
@@ -390,7 +392,7 @@ class HostApp:
     def _log_cycle(
         self, out: StepOutput, meas: Measurement, cycle: int, compute_us: float, lateness_us: float
     ) -> None:
-        err, ce = self.metrics.add(out)
+        err, ce = self.metrics.add(out, out.t)
         if self.state_log is not None:
             self.state_log.write(out, meas.q, meas.p, cycle, compute_us, lateness_us, err, ce)
         if self.recording is not None and cycle % self.recording.every == 0:
@@ -517,6 +519,11 @@ class HostApp:
     def _host_us(self) -> int:
         return int(self.now() * 1e6)
 
+    def loop_rate_hz(self) -> float | None:
+        """Control cycles per second actually run, between the first and the last (None below two)."""
+        span = self._cycle_span_s[1] - self._cycle_span_s[0]
+        return round((self.run_cycles - 1) / span, 3) if self.run_cycles > 1 and span > 0 else None
+
     def summary(self) -> dict[str, Any]:
         stop = self.stop
         return {
@@ -533,6 +540,7 @@ class HostApp:
             "startup_s": self.startup_s,
             "timing": {
                 **self.sched.stats.summary(),
+                "loop_rate_hz": self.loop_rate_hz(),
                 "controller_step_us_p50": float(np.percentile(self.step_ns, 50)) / 1e3
                 if self.step_ns
                 else None,
@@ -552,6 +560,7 @@ class HostApp:
             },
             "pose": self.pose.stats() if self.pose is not None else None,
             "nodes": self.sup.table(),
+            "node_faults": node_fault_report(self.sup),
             "events": self.flags.events[-200:],
             "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes),
                             "lost_after_cycles": self.cfg.supervision.lost_after_cycles},

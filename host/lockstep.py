@@ -10,11 +10,13 @@ MuJoCo.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from host.controller.config import ControllerConfig
-from host.controller.core import Controller, Measurement, StepOutput, compliance_error
+from host.controller.core import Controller, Measurement, StepOutput
+from host.metrics import RunMetrics
 from host.model.arm import ArmModel
 from host.tasks.spec import Task
 
@@ -41,18 +43,14 @@ class LockstepResult:
     controller: Controller
     plant: QuasiStaticPlant
 
-    def figures(self, after_s: float = 0.0) -> dict[str, float]:
-        """Tip RMSE / max (mm), mean compliance error (measured, relative), mean system energy (J)."""
-        outs = [o for o in self.log if o.t >= after_s]
-        err = np.array([np.linalg.norm(o.x - o.x_d) for o in outs])
-        ce = [compliance_error(o.C_meas, o.C_d, o.weights) for o in outs if o.C_meas is not None]
-        return {
-            "tip_rmse_mm": float(np.sqrt(np.mean(err**2)) * 1e3),
-            "tip_error_max_mm": float(err.max() * 1e3),
-            "compliance_error_mean": float(np.mean(ce)) if ce else float("nan"),
-            "system_energy_mean_j": float(np.mean([o.energy_j for o in outs])),
-            "cycles": len(outs),
-        }
+    def figures(self, after_s: float = 0.0) -> dict[str, Any]:
+        """The host's run figures (``host.metrics.RunMetrics``, one definition) over t >= ``after_s``."""
+        metrics = RunMetrics(scored_from_s=after_s)
+        for o in self.log:
+            metrics.add(o, o.t)
+        m = metrics.summary()
+        keys = ("tip_rmse_mm", "tip_error_max_mm", "compliance_error_mean", "system_energy_mean_j")
+        return {**{k: m[k] for k in keys}, "cycles": m["scored_cycles"]}
 
 
 def run_lockstep(

@@ -40,6 +40,7 @@ from dbc.names import (
     NmtCommand,
     NodeState,
     emcy_name,
+    fault_names,
     heartbeat_name,
     status_name,
     targets_name,
@@ -356,7 +357,7 @@ def _enum_name(enum: type[NmtCommand] | type[EstopReason], value: float | int) -
 STATE_W = 2 + max(len(s.name) for s in NodeState)  # room for "[PRE_OPERATIONAL]"
 HEADER = (
     f"{'node':8s} {'state':{STATE_W}s} {'live':9s} {'age s':>7s} {'p kPa':>8s} {'st/s':>6s} {'hb/s':>5s} "
-    f"{'crc':>5s} {'cnt':>5s} {'emcy':>4s} {'boots':>5s} {'flags':>5s}"
+    f"{'crc':>5s} {'cnt':>5s} {'emcy':>4s} {'boots':>5s}  faults"
 )
 
 
@@ -382,7 +383,6 @@ def host_line(h: HostView) -> str:
 def legend(th: Thresholds, width: int = len(HEADER)) -> list[str]:
     """The lines under the table: what the states, the live values and the columns mean, wrapped to the
     table's width (an operator reads it on the bench laptop's terminal, beside the rows it explains)."""
-    flags = " ".join(f"{f.value.bit_length() - 1} {f.name.lower()}" for f in FaultFlag)
     states = " ".join(s.name for s in NodeState)
     entries = [
         f"live: {OK} status frames arriving | {NEVER} never heard | {QUIET} heartbeats only: expected "
@@ -395,7 +395,8 @@ def legend(th: Thresholds, width: int = len(HEADER)) -> list[str]:
         "st/s hb/s: status, heartbeat frames per s | crc cnt emcy: CRC errors, alive-counter errors, "
         "EMCY frames since the node's last restart | boots: restarts seen (BOOT, back after STALE, "
         "SAFE/FAULT -> PRE_OPERATIONAL)",
-        f"flags: fault_flags, bit {flags}",
+        "faults: the node's fault_flags by name (heartbeat or EMCY; - none): "
+        + ", ".join(f.name for f in FaultFlag if f.name),
     ]
     return [ln for e in entries for ln in textwrap.wrap(e, width, subsequent_indent="      ")]
 
@@ -420,7 +421,7 @@ def format_table(snap: Snapshot, bus: str) -> str:
         lines.append(
             f"VALVE_{r.nn:02d} {state:{STATE_W}s} {r.live:9s} {_age(r.age_s):>7s} {p:>8s} "
             f"{r.status_per_s:6.1f} {r.heartbeats_per_s:5.1f} {r.crc:5d} {r.counter:5d} {r.emcy:4d} "
-            f"{r.restarts:5d}  0x{r.fault_flags:02x}"
+            f"{r.restarts:5d}  {','.join(fault_names(r.fault_flags)) or '-'}"
         )
     lines += legend(snap.thresholds)
     return "\n".join(lines)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dbc.names import N_NODES, EstopReason, NodeState
+from dbc.names import N_NODES, EstopReason, NodeState, describe_flags, emcy_code_name, fault_names
 
 POLICIES = ("hold-others", "go-safe")
 
@@ -43,7 +43,7 @@ class Event:
 
     t_s: float
     node: int | None
-    kind: str  # lost | recovered | fault | state | e2e | emcy
+    kind: str  # lost | recovered | fault | cleared | state | e2e | emcy
     detail: str
 
 
@@ -76,6 +76,11 @@ class NodeSupervisor:
         self.e2e_errors = np.zeros(n, np.int64)  # CRC failures
         self.counter_errors = np.zeros(n, np.int64)  # alive-counter gaps/repeats
         self.emcy_frames = np.zeros(n, np.int64)
+        # (node, name) -> count: EMCYs by error code, and faults by flag (each time a flag is seen to
+        # go up, from a heartbeat or an EMCY) -- what the result line and summary.json report
+        self.emcy_counts: dict[tuple[int, str], int] = {}
+        self.fault_counts: dict[tuple[int, str], int] = {}
+        self.lost_events = np.zeros(n, np.int64)
         self.lost = np.zeros(n, bool)
         self.events: list[Event] = []
         self._t = 0.0
@@ -96,20 +101,40 @@ class NodeSupervisor:
         self._set_state(nn, state)
         if fault and not self.fault[k]:
             # Informational: the flag also covers target_clamped, watchdog_hold and e2e_errors; the
-            # serious faults show as state FAULT or SAFE, which the verdict acts on.
-            self._event(nn, "fault", "status frame reports a fault flag set")
+            # serious faults show as state FAULT or SAFE, which the verdict acts on. Which flag: the
+            # status frame has one bit, the next heartbeat or EMCY names them.
+            known = describe_flags(int(self.fault_flags[k]))
+            self._event(nn, "fault", f"status frame reports a fault (flags last reported: {known})")
         self.fault[k] = bool(fault)
 
     def on_heartbeat(self, nn: int, state: int, fault_flags: int) -> None:
         k = nn - 1
         self.heartbeats[k] += 1
-        self.fault_flags[k] = fault_flags
+        self._set_flags(nn, fault_flags, announce_set=True)
         self._set_state(nn, state)
 
     def on_emcy(self, nn: int, error_code: int, fault_flags: int) -> None:
         self.emcy_frames[nn - 1] += 1
-        self.fault_flags[nn - 1] = fault_flags
-        self._event(nn, "emcy", f"error_code={error_code} fault_flags=0x{fault_flags:02x}")
+        code = emcy_code_name(error_code)
+        self.emcy_counts[(nn, code)] = self.emcy_counts.get((nn, code), 0) + 1
+        self._event(nn, "emcy", f"{code} (flags now: {describe_flags(fault_flags)})")
+        self._set_flags(nn, fault_flags, announce_set=False)  # the EMCY line above named them
+
+    def _set_flags(self, nn: int, flags: int, announce_set: bool) -> None:
+        """Count the flags that went up and log the ones that came down: a fault that clears is news
+        too (a watchdog hold that ended, a supply back), and without the event it is invisible."""
+        k = nn - 1
+        old, new = int(self.fault_flags[k]), int(flags)
+        if old == new:
+            return
+        self.fault_flags[k] = new
+        raised, cleared = fault_names(new & ~old), fault_names(old & ~new)
+        for name in raised:
+            self.fault_counts[(nn, name)] = self.fault_counts.get((nn, name), 0) + 1
+        if raised and announce_set:
+            self._event(nn, "fault", f"set: {', '.join(raised)}")
+        if cleared:
+            self._event(nn, "cleared", f"fault cleared: {', '.join(cleared)}")
 
     def on_e2e_error(self, nn: int, kind: str) -> None:
         """kind: 'crc' (frame discarded) or 'counter' (alive counter skipped or repeated)."""
@@ -151,6 +176,7 @@ class NodeSupervisor:
         )
         newly_lost = silent & ~self.lost & self.required
         recovered = ~silent & self.lost & (not latch)
+        self.lost_events += newly_lost
         for k in np.flatnonzero(newly_lost):
             self._event(int(k) + 1, "lost", f"no status for {self.cfg.lost_after_cycles} cycles")
         for k in np.flatnonzero(recovered):
@@ -215,10 +241,76 @@ class NodeSupervisor:
                 "counter_errors": int(self.counter_errors[k]),
                 "emcy": int(self.emcy_frames[k]),
                 "fault_flags": int(self.fault_flags[k]),
+                "faults": fault_names(int(self.fault_flags[k])),
                 "lost": bool(self.lost[k]),
             }
             for k in range(N_NODES)
         ]
+
+
+def node_fault_report(sup: NodeSupervisor) -> dict[str, object]:
+    """EMCYs and faults per node and kind, losses, E2E errors: the run's node health for summary.json.
+
+    ``degraded`` lists, in words, everything that went wrong with the nodes even when the task
+    finished -- the result line prints it, so a run in which all 24 nodes held on their watchdogs
+    does not pass for a clean one."""
+
+    def by_node(counts: dict[tuple[int, str], int]) -> dict[str, dict[str, int]]:
+        out: dict[str, dict[str, int]] = {}
+        for (nn, name), c in sorted(counts.items()):
+            out.setdefault(f"{nn:02d}", {})[name] = c
+        return out
+
+    def by_kind(counts: dict[tuple[int, str], int]) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for (_nn, name), c in counts.items():
+            out[name] = out.get(name, 0) + c
+        return dict(sorted(out.items()))
+
+    def nodes_of(counts: dict[tuple[int, str], int], name: str) -> list[int]:
+        return sorted({nn for (nn, n) in counts if n == name})
+
+    emcy_kinds, fault_kinds = by_kind(sup.emcy_counts), by_kind(sup.fault_counts)
+    degraded = [f"{name} on {_nodes_text(nodes_of(sup.fault_counts, name))}" for name in fault_kinds]
+    degraded += [f"EMCY {name} from {_nodes_text(nodes_of(sup.emcy_counts, name))}"
+                 for name in emcy_kinds if name not in fault_kinds]
+    lost = [int(k) + 1 for k in np.flatnonzero(sup.lost_events)]
+    if lost:
+        degraded.append(f"lost {_nodes_text(lost)}")
+    e2e = [int(k) + 1 for k in np.flatnonzero(sup.e2e_errors + sup.counter_errors)]
+    if e2e:
+        degraded.append(f"E2E errors from {_nodes_text(e2e)} ({int(sup.e2e_errors.sum())} CRC, "
+                        f"{int(sup.counter_errors.sum())} counter)")
+    return {
+        "emcy_total": int(sup.emcy_frames.sum()),
+        "emcy_by_kind": emcy_kinds,
+        "emcy_by_node": by_node(sup.emcy_counts),
+        "faults_total": sum(fault_kinds.values()),
+        "faults_by_kind": fault_kinds,
+        "faults_by_node": by_node(sup.fault_counts),
+        "lost_total": int(sup.lost_events.sum()),
+        "crc_errors_total": int(sup.e2e_errors.sum()),
+        "counter_errors_total": int(sup.counter_errors.sum()),
+        "degraded": degraded,
+    }
+
+
+def _nodes_text(nodes: list[int]) -> str:
+    """``"all 24 nodes"``, ``"VALVE_07"``, ``"2 nodes (VALVE_02, VALVE_03)"``, and for more than three
+    the runs of numbers: ``"23 nodes (VALVE_01..20, 22..24)"`` (a line an operator can read)."""
+    if len(nodes) == N_NODES:
+        return f"all {N_NODES} nodes"
+    if len(nodes) <= 3:
+        names = ", ".join(f"VALVE_{n:02d}" for n in nodes)
+        return names if len(nodes) == 1 else f"{len(nodes)} nodes ({names})"
+    runs: list[list[int]] = []
+    for n in sorted(nodes):
+        if runs and n == runs[-1][-1] + 1:
+            runs[-1].append(n)
+        else:
+            runs.append([n])
+    text = ", ".join(f"{r[0]:02d}" if len(r) == 1 else f"{r[0]:02d}..{r[-1]:02d}" for r in runs)
+    return f"{len(nodes)} nodes (VALVE_{text})"
 
 
 def state_name(v: int) -> str:

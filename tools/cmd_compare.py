@@ -4,12 +4,13 @@
     umarm compare runs/hil/test_posture_hold-A runs/hil/test_posture_hold-B --json
 
 A run folder is anything that recorded figures: ``metrics.json`` (HIL scenarios, ``hil_tests/harness``)
-or ``summary.json`` (``umarm host``, ``umarm demo``). Both are brought to the same sections -- ``metrics``
-(tip error, compliance error, energy, pressures), ``timing`` (cycles, deadline misses, compute and
-lateness percentiles), ``system`` (bus load, loop rate, bench latency), ``can`` (frame counts) -- so a HIL
-run and a demo run compare key by key; a HIL scenario's own figures (detection times, chamber maxima,
-fault counts) come under ``scenario``. Only numbers are compared; a key present on one side only shows "-"
-on the other.
+or ``summary.json`` (``umarm host``, ``umarm demo``). Both are brought to the same sections --
+``metrics`` (tip error, compliance error, energy over the scored window, the same over the whole run,
+pressures), ``timing`` (cycles, loop rate, deadline misses, compute and lateness percentiles),
+``system`` (bus load, bench latency), ``can`` (frame counts), ``node_faults`` (EMCYs and faults per kind
+and node, losses, E2E errors) -- so a HIL run and a demo run compare key by key; a HIL scenario's own
+figures (detection times, chamber maxima, fault counts) come under ``scenario``. Only numbers are
+compared; a key present on one side only shows "-" on the other.
 """
 
 from __future__ import annotations
@@ -22,11 +23,11 @@ from typing import Any
 
 from host.errors import UmarmError
 
-SECTIONS = ("result", "metrics", "timing", "system", "can", "scenario")
+SECTIONS = ("result", "metrics", "timing", "system", "can", "node_faults", "scenario")
 # metrics.json keys that map to the common sections; every other key is the test's own figure
 # (detection times, chamber maxima, flood counts, ...) and lands under ``scenario``
 _HIL_COMMON = frozenset({"host_rc", "bench_rc", "host_metrics", "host_timing", "bus_load", "latency",
-                         "bench_pacing", "host_can"})
+                         "bench_pacing", "host_can", "host_node_faults"})
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,12 +64,12 @@ def canonical(data: dict[str, Any], kind: str) -> dict[str, Any]:
                 "metrics": data.get("host_metrics"), "timing": data.get("host_timing"),
                 "system": {"bus_load": data.get("bus_load"), "bench_pacing": data.get("bench_pacing"),
                            "latency": data.get("latency")},
-                "can": data.get("host_can"),
+                "can": data.get("host_can"), "node_faults": data.get("host_node_faults"),
                 "scenario": {k: v for k, v in data.items() if k not in _HIL_COMMON}}
     system = dict(data.get("system") or {})
     return {"result": {"exit_code": data.get("exit_code"), "startup_s": data.get("startup_s")},
             "metrics": data.get("metrics"), "timing": data.get("timing"), "system": system,
-            "can": data.get("can")}
+            "can": data.get("can"), "node_faults": data.get("node_faults")}
 
 
 def flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, float]:

@@ -23,13 +23,14 @@ import argparse
 import json
 import math
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
+from tools.argtypes import positive_float
+
 DEMO_KEYS = ("run_dir", "trace", "rrd", "position_rmse_mm", "compliance_error", "energy_J_mean",
-             "loop_rate_hz", "deadline_misses", "bus_load", "clock", "supervision_lost_after_cycles",
-             "sim_speed")
+             "figures_over", "node_faults", "loop_rate_hz", "deadline_misses", "bus_load", "clock",
+             "supervision_lost_after_cycles", "sim_speed")
 # Supervision tolerance of a real-time demo (100 ms at 150 Hz): host and bench share a 2-core machine with
 # whatever else runs on it, and a stall of tens of ms there is not a lost valve. Virtual time, the real arm
 # and the HIL suite keep the deployed 3 cycles.
@@ -37,8 +38,9 @@ REALTIME_LOST_AFTER_CYCLES = 15
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--cycles", type=float, default=3.0, help="figure-8 loops (default 3, as the paper)")
-    parser.add_argument("--period", type=float, metavar="S",
+    parser.add_argument("--cycles", type=positive_float, default=3.0,
+                        help="figure-8 loops (default 3, as the paper)")
+    parser.add_argument("--period", type=positive_float, metavar="S",
                         help="seconds per loop (default: the task file's, 12 s); the compliance profile "
                              "switches every half period")
     parser.add_argument("--arm", default="baseline",
@@ -47,66 +49,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true",
                         help=f"print only the summary as one JSON object ({', '.join(DEMO_KEYS)})")
     parser.add_argument("--clock", choices=("virtual", "realtime"), default="virtual",
-                        help="virtual: lock-step, the deployed 150 Hz and supervision, deterministic "
-                             "(default); realtime: the bench in a child process on the wall clock")
+                        help="virtual (default): host and emulated arm in this one process, in lock-step "
+                             "on a virtual-time clock: the deployed 150 Hz and supervision (a node lost "
+                             "after 3 silent cycles), the same figures every run, on any machine; "
+                             "realtime: the bench in a child process on a local unix: bus, the host on the "
+                             "wall clock, supervision relaxed to a node lost after "
+                             f"{REALTIME_LOST_AFTER_CYCLES} silent cycles")
 
 
-class ProgressBar:
-    """A one-line bar on stderr (redrawn at most 5 times a second); plain lines when stderr is a file."""
-
-    def __init__(self, label: str, stream: Any = None) -> None:
-        self.label = label
-        self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._last = -1.0
-        self._last_decile = -1
-
-    def __call__(self, done: float, total: float) -> None:
-        frac = min(max(done / total, 0.0), 1.0) if total > 0 else 1.0
-        now = time.monotonic()
-        if self.tty:
-            if now - self._last < 0.2 and frac < 1.0:
-                return
-            self._last = now
-            n = int(frac * 30)
-            self.stream.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {done:5.1f}/{total:.1f} s")
-            self.stream.flush()
-        elif int(frac * 10) > self._last_decile:
-            self._last_decile = int(frac * 10)
-            self.stream.write(f"{self.label}: {done:.1f}/{total:.1f} s ({frac * 100:.0f} %)\n")
-            self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self._last >= 0:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def demo_summary(run: Any, tracking_from_s: float, lost_after_cycles: int) -> dict[str, Any]:
+def demo_summary(run: Any, lost_after_cycles: int) -> dict[str, Any]:
     """The demo's figures (exactly ``DEMO_KEYS``) from a ``bench.system.SystemRun``.
 
-    Tip RMSE, compliance error and energy are taken over the tracking phase (t >= ``tracking_from_s``,
-    the first full loop on, when the profile switching starts), as ``umarm figure8`` and the paper do:
-    the settle and lead-in before it are not the benchmark. A run that stopped before the tracking
-    phase began falls back on the host's whole-run figures."""
-    from experiments.figure8 import figures, read_series
-    from host.errors import UmarmError
-
+    Tip RMSE, compliance error and energy are the host's own (``summary.json`` ``metrics``, one
+    definition): over the task's scored window, the first full loop on, when the profile switching
+    starts, as ``umarm figure8`` and the paper score it. A run that stopped before that window began
+    reports its whole-run figures instead (``figures_over`` says which)."""
     m, timing, system = run.summary["metrics"], run.summary["timing"], run.summary["system"]
-    whole = {"position_rmse_mm": m["tip_rmse_mm"], "compliance_error": m["compliance_error_mean"],
-             "energy_J_mean": m["system_energy_mean_j"]}
-    try:
-        fig = figures(read_series(run.state_log), tracking_from_s)
-    except UmarmError:
-        fig = whole
+    fig = m if m["scored_cycles"] else m["whole_run"]
     sim = system.get("bench_sim_time_s")
     return {
         "run_dir": str(run.run_dir),
         "trace": str(run.trace),
         "rrd": None if run.rrd is None else str(run.rrd),
-        "position_rmse_mm": fig["position_rmse_mm"],
-        "compliance_error": fig["compliance_error"],
-        "energy_J_mean": fig["energy_J_mean"],
+        "position_rmse_mm": fig["tip_rmse_mm"],
+        "compliance_error": fig["compliance_error_mean"],
+        "energy_J_mean": fig["system_energy_mean_j"],
+        "figures_over": f"t >= {m['scored_from_s']:g} s" if m["scored_cycles"] else "the whole run",
+        "node_faults": run.summary["node_faults"]["degraded"],
         "loop_rate_hz": system["loop_rate_hz"],
         "deadline_misses": timing["deadline_misses"],
         "bus_load": system["bus_load"],
@@ -117,34 +86,142 @@ def demo_summary(run: Any, tracking_from_s: float, lost_after_cycles: int) -> di
     }
 
 
-def _read_state(path: Path) -> dict[str, list[float]]:
-    """state.csv as columns of floats (empty cells -> nan); the profile column is skipped. A log with no
-    control cycles gives no columns."""
+def _read_state(path: Path) -> tuple[dict[str, list[float]], list[str]]:
+    """state.csv as columns of floats (empty cells -> nan) and the profile column (names) beside them.
+    A log with no control cycles gives no columns."""
     from host.errors import UmarmError
     from host.logging.state_log import read_state_log
 
     try:
         rows = read_state_log(path)
     except UmarmError:  # no control cycles logged: nothing to plot
-        return {}
+        return {}, []
     cols: dict[str, list[float]] = {}
+    profile: list[str] = []
     for row in rows:
         for k, v in row.items():
             if k == "profile":
+                profile.append(str(v))
                 continue
             cols.setdefault(k, []).append(float(v) if v not in ("", None) else math.nan)
-    return cols
+    return cols, profile
 
 
-def write_plots(state_csv: Path, out: Path) -> list[Path]:
-    """Tip path vs target, compliance error, energy and pressures as PNGs; returns the files written."""
+def _profile_segments(t: Any, profile: list[str]) -> list[tuple[float, str]]:
+    """(start time, profile name) of every stretch of one compliance profile, the first at t[0]."""
+    if not profile:
+        return []
+    return [(float(t[0]), profile[0])] + [(float(t[k]), profile[k]) for k in range(1, len(profile))
+                                          if profile[k] != profile[k - 1]]
+
+
+def _mark_phases(ax: Any, t: Any, segments: list[tuple[float, str]], scored_from_s: float | None,
+                 names: bool = True) -> None:
+    """Shade the scored window, draw the profile switches (dotted) and, with ``names``, label each stretch."""
+    if scored_from_s is not None and t.size and t[-1] > scored_from_s:
+        ax.axvspan(scored_from_s, t[-1], color="tab:green", alpha=0.10, lw=0,
+                   label=f"scored window (t ≥ {scored_from_s:g} s)")
+    for k, (ts, _name) in enumerate(segments[1:]):
+        ax.axvline(ts, color="0.35", ls=":", lw=1.0, label="compliance profile switch" if k == 0 else None)
+    if names:
+        for ts, name in segments:
+            ax.text(ts, 0.97, f" {name}", transform=ax.get_xaxis_transform(), ha="left", va="top",
+                    fontsize=7, color="0.3")
+
+
+def compliance_figure(t: Any, err: Any, profile: list[str], scored_from_s: float | None = None) -> Any:
+    """The tip compliance error over time, scaled to the scored window (the start-up transient before it,
+    up to ~30x larger, would flatten the part that is scored), which is shaded; dotted: profile switches."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    segments = _profile_segments(t, profile)
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    ax.plot(t, err, color="tab:red", lw=0.9, label="compliance error (measured state vs target)")
+    _mark_phases(ax, t, segments, scored_from_s)
+    scored = np.isfinite(err) & (t >= scored_from_s if scored_from_s is not None else True)
+    title = "tip compliance error |W vec(C_x − C_d)| / |W vec(C_d)|"
+    if scored.any():
+        mean = float(np.mean(err[scored]))
+        over = "the scored window" if scored_from_s is not None else "the run"
+        ax.axhline(mean, color="k", ls="-.", lw=0.9, label=f"mean over {over}: {mean:.3f}")
+        # the scored window's peak, unless a few outliers dwarf its 99th percentile (then those clip)
+        p99, peak_scored = float(np.percentile(err[scored], 99)), float(np.max(err[scored]))
+        top = max(1.1 * peak_scored if peak_scored <= 4 * p99 else 1.3 * p99, 1.5 * mean, 1e-3)
+        ax.set_ylim(0.0, top)
+        peak = float(np.nanmax(err))
+        if peak > top:
+            where = "" if peak_scored > top else " outside it"
+            title += f"\n(y axis from the scored window; values up to {peak:.2f}{where} are clipped)"
+    ax.set(xlabel="t [s]", ylabel="relative compliance error [-]", title=title)
+    ax.set_xlim(float(t[0]), float(t[-1]))
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=8, frameon=False)
+    return fig
+
+
+def energy_figure(t: Any, energy: Any, profile: list[str], scored_from_s: float | None = None) -> Any:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    ax.plot(t, energy, color="tab:green", lw=1.0, label="system energy")
+    _mark_phases(ax, t, _profile_segments(t, profile), scored_from_s)
+    ax.set(xlabel="t [s]", ylabel="system energy Σ p_i V_i [J]", title="system energy (24 muscles)")
+    ax.set_xlim(float(t[0]), float(t[-1]))
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, fontsize=8, frameon=False)
+    return fig
+
+
+PAIR_COLOURS = ("tab:blue", "tab:red")  # the "+" (leading) and "-" (trailing) muscle of every pair
+
+
+def pressures_figure(t: Any, c: dict[str, Any], profile: list[str] | None = None) -> Any:
+    """One panel per axis q[2j+a] (rows: segments, i.e. two U-joints each), each with its pair's two
+    muscles i = 4j + 2a + s (valve node i + 1): measured solid, commanded dashed, "+" and "-" in two
+    colours, so a pair and a lagging regulator can be told apart; one shared legend."""
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(3, 4, figsize=(15, 9.5), sharex=True, sharey=True)
+    segments = _profile_segments(t, profile or [])
+    for k, ax in enumerate(axes.flat):  # k = 2j + a
+        j, a = divmod(k, 2)
+        plus = 4 * j + 2 * a
+        for s, colour in enumerate(PAIR_COLOURS):
+            ax.plot(t, c[f"p{plus + s:02d}_kpa"], color=colour, lw=1.6, alpha=0.55)
+            ax.plot(t, c[f"p_cmd{plus + s:02d}_kpa"], "--", color=colour, lw=1.0)
+        _mark_phases(ax, t, segments, None, names=False)
+        ax.set_title(f"joint {j} axis {a} (q{k}): nodes {plus + 1:02d} (+) / {plus + 2:02d} (−)", fontsize=9)
+        ax.grid(alpha=0.3)
+        if k % 4 == 0:
+            ax.set_ylabel("gauge pressure [kPa]")
+        if k >= 8:
+            ax.set_xlabel("t [s]")
+    handles = [Line2D([], [], color=PAIR_COLOURS[0], lw=1.6, alpha=0.55),
+               Line2D([], [], color=PAIR_COLOURS[0], lw=1.0, ls="--"),
+               Line2D([], [], color=PAIR_COLOURS[1], lw=1.6, alpha=0.55),
+               Line2D([], [], color=PAIR_COLOURS[1], lw=1.0, ls="--")]
+    labels = ["+ muscle (leading), measured", "+ muscle, commanded",
+              "− muscle (trailing), measured", "− muscle, commanded"]
+    if len(segments) > 1:
+        handles.append(Line2D([], [], color="0.35", ls=":", lw=1.0))
+        labels.append("compliance profile switch")
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False)
+    fig.suptitle("muscle pressures per axis (muscle i = 4j + 2a + s, valve node i + 1)")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    return fig
+
+
+def write_plots(state_csv: Path, out: Path, scored_from_s: float | None = None) -> list[Path]:
+    """Tip path vs target, compliance error, energy and pressures as PNGs; returns the files written.
+    ``scored_from_s``: where the demo's figures start (the tracking phase), shaded in the time plots."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    c = {k: np.asarray(v) for k, v in _read_state(state_csv).items()}
+    cols, profile = _read_state(state_csv)
+    c = {k: np.asarray(v) for k, v in cols.items()}
     if not c or c["t_s"].size == 0:
         return []
     t = c["t_s"]
@@ -158,34 +235,21 @@ def write_plots(state_csv: Path, out: Path) -> list[Path]:
     ax.axis("equal")
     ax.legend()
     files.append(_save(fig, out / "tip_path.png"))
-
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, c["compliance_err"], color="tab:red")
-    ax.set(xlabel="t [s]", ylabel="compliance error", title="tip compliance error (measured vs target)")
-    files.append(_save(fig, out / "compliance_error.png"))
-
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, c["energy_j"], color="tab:green")
-    ax.set(xlabel="t [s]", ylabel="system energy [J]", title="system energy sum p_i V_i")
-    files.append(_save(fig, out / "energy.png"))
-
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for k, ax in enumerate(axes):
-        for i in range(12 * k, 12 * k + 12):
-            (line,) = ax.plot(t, c[f"p{i:02d}_kpa"], lw=0.8)
-            ax.plot(t, c[f"p_cmd{i:02d}_kpa"], "--", lw=0.6, color=line.get_color())
-        ax.set(ylabel="pressure [kPa]", title=f"muscles {12 * k}..{12 * k + 11}: measured (solid), "
-                                              "commanded (dashed)")
-    axes[-1].set_xlabel("t [s]")
-    files.append(_save(fig, out / "pressures.png"))
+    files.append(_save(compliance_figure(t, c["compliance_err"], profile, scored_from_s),
+                       out / "compliance_error.png"))
+    files.append(_save(energy_figure(t, c["energy_j"], profile, scored_from_s), out / "energy.png"))
+    files.append(_save(pressures_figure(t, c, profile), out / "pressures.png", layout=False))
     return files
 
 
-def _save(fig: Any, path: Path) -> Path:
+def _save(fig: Any, path: Path, layout: bool = True) -> Path:
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    from tools.plotting import DPI
+
+    if layout:
+        fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
 
@@ -201,6 +265,8 @@ def run(args: argparse.Namespace) -> int:
     from host.logging.run_folder import RunFolder
     from host.logging.summary import write_summary
     from host.model.arm import load_arm
+    from tools.progress import ProgressBar
+    from tools.result_lines import verdict
 
     if not (math.isfinite(args.cycles) and args.cycles > 0):
         raise UmarmError(f"--cycles {args.cycles:g}: expected a positive number of loops")
@@ -224,8 +290,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     t_from = tracking_start_s(task)
-    summary = demo_summary(result, t_from, lost_after)
-    plots = write_plots(result.state_log, result.run_dir)
+    summary = demo_summary(result, lost_after)
+    plots = write_plots(result.state_log, result.run_dir, t_from)
     full = dict(result.summary)
     full["demo"] = {**summary, "plots": [str(p) for p in plots], "cycles": args.cycles,
                     "period_s": task.trajectory.period_s, "figures_from_s": t_from, "nice": nice}
@@ -236,7 +302,10 @@ def run(args: argparse.Namespace) -> int:
         def fmt(v: Any, spec: str) -> str:
             return "n/a" if v is None else format(v, spec)
 
-        print(f"figures over t >= {t_from:g} s (the first full loop on, as umarm figure8 and the paper)")
+        over = summary["figures_over"]
+        why = ("(the first full loop on, as umarm figure8 and the paper)" if over.startswith("t >=")
+               else "(it stopped before the first loop)")
+        print(f"figures over {over} {why}")
         print(f"tip RMSE            {fmt(summary['position_rmse_mm'], '.1f')} mm   "
               "(paper, iterative: 70.5 mm)")
         print(f"compliance error    {fmt(summary['compliance_error'], '.3f')}      (paper: 0.064)")
@@ -250,7 +319,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"supervision         a node is lost after {lost_after} silent cycles ({tolerance})")
         load = summary["bus_load"]
         print(f"measured bus load   {fmt(None if load is None else load * 100, '.1f')} %")
+        faults = summary["node_faults"]
+        print(f"node faults         {'; '.join(faults) if faults else 'none'}")
         print(f"run folder          {result.run_dir} (trace, run.rrd, plots, summary.json)")
+        print(f"result              {verdict(result.summary)}")
     if result.exit_code != 0:
         print(f"umarm demo: the host stopped early: {result.summary.get('stop_cause')}", file=sys.stderr)
     return result.exit_code

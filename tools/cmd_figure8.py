@@ -21,7 +21,8 @@ from experiments.ic_solvers import SolverConfig
 from host.errors import UmarmError
 from host.logging.run_folder import RunFolder
 from host.model import load_arm
-from tools.plotting import plot_folder
+from tools.argtypes import non_negative_float, positive_float, positive_int
+from tools.plotting import add_plot_option, plot_folder, save_figure
 
 GOALS = {"iterative_position_rmse_mm_max": 35.0, "iterative_compliance_error_max": 0.064,
          "iterative_updates_per_cycle_min": 1.0, "loop_rate_hz_min": 0.95 * 150.0}
@@ -29,25 +30,26 @@ GOALS = {"iterative_position_rmse_mm_max": 35.0, "iterative_compliance_error_max
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm", default="baseline", help="baseline, s_curve or a morphology TOML path")
-    parser.add_argument("--cycles", type=float, default=3.0, help="figure-8 cycles (default 3)")
-    parser.add_argument("--period", type=float, default=None, metavar="S",
+    parser.add_argument("--cycles", type=positive_float, default=3.0, help="figure-8 cycles (default 3)")
+    parser.add_argument("--period", type=positive_float, default=None, metavar="S",
                         help="seconds per figure-8 (default: the task's, 12 s); profiles switch every half")
-    parser.add_argument("--settle", type=float, default=None, metavar="S",
+    parser.add_argument("--settle", type=non_negative_float, default=None, metavar="S",
                         help="hold before moving (default: the task's, 2 s)")
-    parser.add_argument("--lead-in", type=float, default=None, metavar="S",
+    parser.add_argument("--lead-in", type=non_negative_float, default=None, metavar="S",
                         help="amplitude ramp-in (default: the task's, 3 s)")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help="comma-separated subset of iterative,global (default both)")
-    parser.add_argument("--de-maxiter", type=int, default=SolverConfig.de_maxiter,
+    parser.add_argument("--de-maxiter", type=positive_int, default=SolverConfig.de_maxiter,
                         help=f"DE generations per solve (default {SolverConfig.de_maxiter})")
-    parser.add_argument("--de-popsize", type=int, default=SolverConfig.de_popsize,
+    parser.add_argument("--de-popsize", type=positive_int, default=SolverConfig.de_popsize,
                         help=f"DE population multiplier, x12 members (default {SolverConfig.de_popsize})")
     parser.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
                         help="realtime: the bench in a child process on the wall clock (default: the DE "
                              "baseline's update rate is wall-clock time); virtual: lock-step, iterative only")
     parser.add_argument("--out", help="run folder (default runs/figure8-<UTC time>)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    parser.add_argument("--plot", metavar="DIR", help="write figure8.png here")
+    add_plot_option(parser, "figure8.png",
+                    "position error, compliance error, system energy vs time, tip path")
 
 
 def _check(args: argparse.Namespace) -> tuple[str, ...]:
@@ -81,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
     arm = load_arm(args.arm)
     task = figure8_task(args.cycles, args.period, args.settle, args.lead_in)
     solver = SolverConfig(de_maxiter=args.de_maxiter, de_popsize=args.de_popsize)
+    if args.plot is not None:
+        plot_folder(args.plot)  # before minutes of real-time runs
     out_dir = RunFolder.create(args.out, command="figure8").root
     if args.clock == "virtual" and "global" in methods:
         raise UmarmError("--clock virtual: the global baseline's update rate is its DE worker's wall-clock "
@@ -115,8 +119,8 @@ def run(args: argparse.Namespace) -> int:
             "loop_rate": it["loop_rate_hz"] >= GOALS["loop_rate_hz_min"],
         }
         out["goals"] = {**GOALS, **{k: bool(v) for k, v in checks.items()}, "met": bool(all(checks.values()))}
-    if args.plot:
-        out["plot"] = str(_plot(Path(args.plot), runs, tracking_start_s(task)))
+    if args.plot is not None:
+        out["plot"] = str(_plot(args.plot, runs, tracking_start_s(task)))
     if args.json:
         print(json.dumps(out))
     else:
@@ -190,28 +194,25 @@ def _plot(folder: Path, runs: dict[str, MethodRun], t_from: float) -> Path:
     first = next(iter(runs.values())).series
     a_xy.plot(1e3 * (first.x_d[:, 0] - first.x_d[0, 0]), 1e3 * (first.x_d[:, 1] - first.x_d[0, 1]), "k--",
               lw=1, label="target")
-    for ax, title, ylabel in ((a_pos, "(A) position error", "tip error (mm)"),
-                              (a_ce, "(B) compliance error", "relative error"),
-                              (a_en, "(C) system energy", "Σ pV (J)")):
-        for ts in switch_times(first):
-            ax.axvline(ts, color="gray", ls=":", lw=0.8)
-        ax.axvspan(0, t_from, color="0.93", zorder=0)
+    for ax, title, ylabel in ((a_pos, "(A) position error", "tip position error [mm]"),
+                              (a_ce, "(B) compliance error", "relative compliance error [-]"),
+                              (a_en, "(C) system energy", "system energy Σ p_i V_i [J]")):
+        for k, ts in enumerate(switch_times(first)):
+            ax.axvline(ts, color="gray", ls=":", lw=0.8, label="profile switch" if k == 0 else None)
+        ax.axvspan(0, t_from, color="0.93", zorder=0, label=f"not scored (t < {t_from:g} s)")
         ax.set_title(title)
-        ax.set_xlabel("time (s)")
+        ax.set_xlabel("t [s]")
         ax.set_ylabel(ylabel)
-        ax.legend(loc="upper right")
+        ax.legend(loc="upper right", fontsize=8)
     tracked = np.concatenate([r.series.compliance_err[r.series.t >= t_from] for r in runs.values()])
     tracked = tracked[np.isfinite(tracked)]
     if tracked.size:  # the start-up transient would flatten the tracking phase
         a_ce.set_ylim(0.0, max(0.1, 1.3 * float(np.percentile(tracked, 99))))
     a_xy.set_title("(D) tip path in the horizontal plane")
-    a_xy.set_xlabel("x (mm, from the start tip)")
-    a_xy.set_ylabel("y (mm)")
+    a_xy.set_xlabel("x [mm] (from the start tip)")
+    a_xy.set_ylabel("y [mm] (from the start tip)")
     a_xy.set_aspect("equal", adjustable="datalim")
     a_xy.legend(loc="upper right")
     fig.suptitle("figure-8 with compliance switching (dotted: profile switches; grey: before tracking)")
     fig.tight_layout()
-    path = folder / "figure8.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, folder / "figure8.png")

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.hil_case import KEYS
+from tools.argtypes import non_negative_int, positive_float
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,8 +32,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", help="arm morphology (default: the scenario's, else baseline)")
     p.add_argument("--clock", choices=("virtual", "realtime"), default="virtual",
                    help="virtual: lock-step, deterministic (default); realtime: bench process, wall clock")
-    p.add_argument("--rate-hz", type=float, help="host control rate (default: the scenario's, else 150)")
-    p.add_argument("--seed", type=int, help="replaces the scenario's seed (faults, noise, clock drift)")
+    p.add_argument("--rate-hz", type=positive_float,
+                   help="host control rate (default: the scenario's, else 150)")
+    p.add_argument("--seed", type=non_negative_int,
+                   help="replaces the scenario's seed (faults, noise, clock drift)")
     p.add_argument("--out", help="run folder (default runs/hil-<UTC time>)")
     p.add_argument("--json", action="store_true", help=f"print one JSON object ({', '.join(KEYS[:6])}, ...)")
 
@@ -41,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from bench.hil_case import run_case
     from host.errors import UmarmError
     from host.scheduler import MAX_RATE_HZ
-    from tools.cmd_demo import ProgressBar
+    from tools.progress import ProgressBar
 
     if args.rate_hz is not None and not 0 < args.rate_hz <= MAX_RATE_HZ:
         raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")

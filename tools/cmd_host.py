@@ -10,9 +10,11 @@ frame and reported as one line, exit code 2.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from host.scheduler import MAX_RATE_HZ
+from tools.argtypes import positive_float
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,13 +28,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", help="task TOML path or shipped task name (figure8, whiteboard, key_insertion)")
     p.add_argument("--config", help="host configuration TOML (gains, limits, supervision, logging)")
     p.add_argument(
-        "--rate-hz", type=float, default=150.0, help=f"control rate, up to {MAX_RATE_HZ:g} Hz (default 150)"
+        "--rate-hz",
+        type=positive_float,
+        default=150.0,
+        help=f"control rate, up to {MAX_RATE_HZ:g} Hz (default 150)",
     )
     p.add_argument("--out", help="run folder (default runs/host-YYYYmmdd-HHMMSS)")
     p.add_argument("--dbc", help="DBC file (default: the packaged dbc/umarm.dbc)")
     p.add_argument(
         "--duration",
-        type=float,
+        type=positive_float,
         help="stop after this many seconds (default: the task's length; listen-only: until SIGINT)",
     )
     p.add_argument("--listen-only", action="store_true", help="decode and check the bus, send nothing")
@@ -48,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
     from host.model.arm import load_arm
     from host.pose_source import PoseSource
     from host.tasks.spec import load_task, parse_task
+    from tools.progress import ProgressBar
+    from tools.result_lines import figure_lines, verdict
 
     if not (0.0 < args.rate_hz <= MAX_RATE_HZ):
         raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
@@ -68,6 +75,13 @@ def run(args: argparse.Namespace) -> int:
     folder = RunFolder.create(args.out)
     pose = PoseSource(args.pose) if args.pose else None
     bus = None
+    total = task.duration_s if args.duration is None else args.duration
+    bar = None if args.listen_only else ProgressBar(f"umarm host: {task.name}")
+
+    def progress(app: HostApp) -> None:
+        assert bar is not None
+        bar(app.run_cycles / app.rate_hz, total)
+
     try:
         bus = open_bus(args.bus, proto.bitrate)
         app = HostApp(
@@ -82,10 +96,22 @@ def run(args: argparse.Namespace) -> int:
             listen_only=args.listen_only,
             duration_s=args.duration,
             cpu_clock=time.perf_counter_ns,
+            on_cycle=None if bar is None else progress,
         )
-        code = app.run()
+        print(f"umarm host: {'listening on' if args.listen_only else 'task ' + repr(task.name) + ' on'} "
+              f"{args.bus} at {args.rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
+        try:
+            code = app.run()
+        finally:
+            if bar is not None:
+                bar.close()
+        summary = app.summary()
         stop = app.stop
         print(f"umarm host: {stop.cause if stop else 'stopped'}; run folder {folder.root}")
+        if not args.listen_only:
+            for line in figure_lines(summary):
+                print(line)
+            print(f"result              {verdict(summary)}")
         return code
     finally:
         if pose is not None:

@@ -21,23 +21,27 @@ from experiments.ic_benchmark import BenchmarkResult, run_benchmark
 from experiments.ic_solvers import SolverConfig
 from host.errors import UmarmError
 from host.model import load_arm
-from tools.plotting import plot_folder
+from tools.argtypes import non_negative_int, positive_float, positive_int
+from tools.plotting import add_plot_option, plot_folder, save_figure
 
-GOALS = {"iterative_compliance_error_pct_max": 6.54, "iterative_solve_time_ms_max": 5.0}
+# compliance error as a fraction (0.0654 = 6.54 %), the unit of every JSON figure; the table shows %
+GOALS = {"iterative_compliance_error_max": 0.0654, "iterative_solve_time_ms_max": 5.0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm", default="baseline", help="baseline, s_curve or a morphology TOML path")
-    parser.add_argument("--transitions", type=int, default=200, help="random transitions (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--posture-spread", type=float, default=0.4,
+    parser.add_argument("--transitions", type=positive_int, default=200,
+                        help="random transitions (default 200)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
+    parser.add_argument("--posture-spread", type=positive_float, default=0.4,
                         help="postures drawn from this fraction of the joint-limit box (default 0.4)")
-    parser.add_argument("--de-maxiter", type=int, default=SolverConfig.de_maxiter,
+    parser.add_argument("--de-maxiter", type=positive_int, default=SolverConfig.de_maxiter,
                         help=f"differential evolution generations (default {SolverConfig.de_maxiter})")
-    parser.add_argument("--de-popsize", type=int, default=SolverConfig.de_popsize,
+    parser.add_argument("--de-popsize", type=positive_int, default=SolverConfig.de_popsize,
                         help=f"DE population multiplier, x12 members (default {SolverConfig.de_popsize})")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    parser.add_argument("--plot", metavar="DIR", help="write ic_benchmark.png here")
+    add_plot_option(parser, "ic_benchmark.png",
+                    "iterative convergence, per-transition compliance errors and energies")
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -60,28 +64,42 @@ def _progress(done: int, total: int) -> None:
 def run(args: argparse.Namespace) -> int:
     _check(args)
     arm = load_arm(args.arm)
+    if args.plot is not None:
+        plot_folder(args.plot)  # before the benchmark, not after it
     cfg = replace(SolverConfig(), de_maxiter=args.de_maxiter, de_popsize=args.de_popsize)
     result = run_benchmark(arm, args.transitions, args.seed, cfg, args.posture_spread, _progress)
     out = result.summary()
-    it = out["iterative"]
-    out["goals"] = {**GOALS, "met": bool(
-        it["compliance_error_pct"] <= GOALS["iterative_compliance_error_pct_max"]  # type: ignore[index]
-        and it["solve_time_ms"] <= GOALS["iterative_solve_time_ms_max"]  # type: ignore[index]
-        and it["energy_J"] < out["global"]["energy_J"])}  # type: ignore[index]
-    if args.plot:
-        out["plot"] = str(_plot(Path(args.plot), result))
+    unmet = unmet_goals(out)
+    out["goals"] = {**GOALS, "met": not unmet, "unmet": unmet}
+    if args.plot is not None:
+        out["plot"] = str(_plot(args.plot, result))
     if args.json:
         print(json.dumps(out))
-        return 0
-    print(_table(out))
-    return 0
+    else:
+        print(_table(out))
+    return 1 if unmet else 0  # as bus-report, step-response and validate-compliance: CI can gate on it
+
+
+def unmet_goals(out: dict) -> list[str]:
+    """Each goal the iterative solver missed, with its figure and threshold (empty: all met); a NaN
+    figure misses its goal."""
+    it, gl = out["iterative"], out["global"]
+    err_max, time_max = GOALS["iterative_compliance_error_max"], GOALS["iterative_solve_time_ms_max"]
+    unmet = []
+    if not it["compliance_error_mean"] <= err_max:
+        unmet.append(f"compliance error {100 * it['compliance_error_mean']:.2f} % > {100 * err_max:g} %")
+    if not it["solve_time_ms"] <= time_max:
+        unmet.append(f"solve time {it['solve_time_ms']:.1f} ms > {time_max:g} ms")
+    if not it["energy_J"] < gl["energy_J"]:
+        unmet.append(f"energy {it['energy_J']:.1f} J >= global (DE) {gl['energy_J']:.1f} J")
+    return unmet
 
 
 def _table(out: dict) -> str:
     it, gl = out["iterative"], out["global"]
     rows = [
-        ("compliance error (% rel., mean)", "compliance_error_pct", ".2f"),
-        ("compliance error (% rel., median)", "compliance_error_pct_median", ".2f"),
+        ("compliance error (% rel., mean)", "compliance_error_mean", "%"),
+        ("compliance error (% rel., median)", "compliance_error_median", "%"),
         ("solve time (ms, mean)", "solve_time_ms", ".1f"),
         ("solve time (ms, median)", "solve_time_ms_median", ".1f"),
         ("system energy (J)", "energy_J", ".1f"),
@@ -93,15 +111,20 @@ def _table(out: dict) -> str:
     s = out["settings"]
     lines = [
         f"static IC benchmark, arm {out['arm']}, {out['transitions']} transitions, seed {out['seed']}, "
-        f"posture spread {s['posture_spread']}, start error {out['start_compliance_error_pct']:.1f} %",
+        f"posture spread {s['posture_spread']}, start error {100 * out['start_compliance_error_mean']:.1f} %",
         f"{'metric':36s} {'global (DE)':>12s} {'iterative':>12s}",
     ]
-    lines += [f"{label:36s} {gl[key]:>12{fmt}} {it[key]:>12{fmt}}" for label, key, fmt in rows]
+    def cell(v: float, fmt: str) -> str:
+        return f"{100 * v:>12.2f}" if fmt == "%" else f"{v:>12{fmt}}"
+
+    lines += [f"{label:36s} {cell(gl[key], fmt)} {cell(it[key], fmt)}" for label, key, fmt in rows]
     lines.append(f"iterative: {it['time_per_iteration_ms']:.3f} ms per iteration (model + IK + IC step)")
     lines.append(f"time ratio iterative / global: {out['time_ratio']:.3f}; DE maxiter {s['de_maxiter']}, "
                  f"popsize {s['de_popsize']} (x12)")
-    lines.append(f"goals (iterative <= 6.54 %, <= 5 ms, energy below global): "
-                 f"{'met' if out['goals']['met'] else 'NOT met'}")
+    unmet = out["goals"]["unmet"]
+    lines.append(f"goals (iterative <= {100 * GOALS['iterative_compliance_error_max']:g} %, "
+                 f"<= {GOALS['iterative_solve_time_ms_max']:g} ms, energy below global): "
+                 + ("met" if not unmet else f"NOT met: {'; '.join(unmet)}"))
     if "plot" in out:
         lines.append(f"wrote {out['plot']}")
     return "\n".join(lines)
@@ -119,28 +142,28 @@ def _plot(folder: Path, result: BenchmarkResult) -> Path:
     ax = axes[0]
     for t in tr[:20]:
         ax.semilogy(100 * np.maximum(t.iterative.trace[:, 1], 1e-4), color="tab:blue", alpha=0.5)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("compliance error (%)")
-    ax.set_title("iterative IK + IC convergence (first 20)")
+    ax.set_xlabel("iteration [-]")
+    ax.set_ylabel("relative compliance error [%]")
+    ax.set_title(f"iterative IK + IC convergence (first {min(len(tr), 20)} transitions)")
     ax = axes[1]
     e_it = [100 * t.iterative_score.compliance_error for t in tr]
     e_gl = [100 * t.global_score.compliance_error for t in tr]
     top = max(max(e_it), max(e_gl), 1e-3)
-    ax.scatter(e_gl, e_it, s=8)
-    ax.plot([0, top], [0, top], "k--", lw=1)
-    ax.set_xlabel("global (DE) error (%)")
-    ax.set_ylabel("iterative error (%)")
+    ax.scatter(e_gl, e_it, s=8, label="one transition")
+    ax.plot([0, top], [0, top], "k--", lw=1, label="equal (below: iterative better)")
+    ax.set_xlabel("global (DE) compliance error [%]")
+    ax.set_ylabel("iterative compliance error [%]")
     ax.set_title("final compliance error per transition")
+    ax.legend(loc="upper left", fontsize=8)
     ax = axes[2]
-    ax.scatter([t.global_score.energy_J for t in tr], [t.iterative_score.energy_J for t in tr], s=8)
+    ax.scatter([t.global_score.energy_J for t in tr], [t.iterative_score.energy_J for t in tr], s=8,
+               label="one transition")
     lo = min(min(t.global_score.energy_J for t in tr), min(t.iterative_score.energy_J for t in tr))
     hi = max(max(t.global_score.energy_J for t in tr), max(t.iterative_score.energy_J for t in tr))
-    ax.plot([lo, hi], [lo, hi], "k--", lw=1)
-    ax.set_xlabel("global energy (J)")
-    ax.set_ylabel("iterative energy (J)")
-    ax.set_title("system energy Σ pV per transition")
+    ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="equal (below: iterative lower)")
+    ax.set_xlabel("global (DE) system energy [J]")
+    ax.set_ylabel("iterative system energy [J]")
+    ax.set_title("system energy Σ p_i V_i per transition")
+    ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    path = folder / "ic_benchmark.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, folder / "ic_benchmark.png")

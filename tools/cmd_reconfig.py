@@ -18,7 +18,8 @@ import numpy as np
 from experiments.reconfig import IsotropyStudy, Workspace, isotropy_study, sample_workspace
 from host.errors import UmarmError
 from host.model import ArmModel, load_arm
-from tools.plotting import plot_folder
+from tools.argtypes import non_negative_int, positive_int
+from tools.plotting import add_plot_option, plot_folder, save_figure
 
 ARMS = ("baseline", "s_curve")
 GOALS = {"baseline_isotropy_max": 0.05, "s_curve_isotropy_min": 0.85}
@@ -26,11 +27,11 @@ GOALS = {"baseline_isotropy_max": 0.05, "s_curve_isotropy_min": 0.85}
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    parser.add_argument("--plot", metavar="DIR",
-                        help="write reconfig.png (skeleton, ellipsoid, sections) here")
-    parser.add_argument("--samples", type=int, default=8000,
+    add_plot_option(parser, "reconfig.png", "per arm: skeleton, compliance ellipsoid, workspace sections")
+    parser.add_argument("--samples", type=positive_int, default=8000,
                         help="random postures per arm for the workspace sections (default 8000)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (optimiser starts, workspace)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="random seed (optimiser starts, workspace)")
 
 
 def _report(study: IsotropyStudy) -> dict[str, object]:
@@ -53,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
         raise UmarmError(f"--samples {args.samples}: expected at least 100 postures")
     if args.seed < 0:
         raise UmarmError(f"--seed {args.seed}: expected a non-negative integer")
+    if args.plot is not None:
+        plot_folder(args.plot)  # before the study, not after it
     t0 = time.perf_counter()
     arms = {name: load_arm(name) for name in ARMS}
     studies = {name: isotropy_study(arm, args.seed) for name, arm in arms.items()}
@@ -65,10 +68,10 @@ def run(args: argparse.Namespace) -> int:
                     and studies["s_curve"].isotropy >= GOALS["s_curve_isotropy_min"]),
     }
     out["isotropy_solve_s"] = t_iso
-    if args.plot:
+    if args.plot is not None:
         rng = np.random.default_rng(args.seed)
         spaces = {name: sample_workspace(arm, args.samples, rng) for name, arm in arms.items()}
-        out["plot"] = str(_plot(Path(args.plot), arms, studies, spaces))
+        out["plot"] = str(_plot(args.plot, arms, studies, spaces))
     if args.json:
         print(json.dumps(out))
         return 0
@@ -96,53 +99,65 @@ def _plot(folder: Path, arms: dict[str, ArmModel], studies: dict[str, IsotropySt
     import matplotlib.pyplot as plt
 
     plot_folder(folder)
-    fig = plt.figure(figsize=(16, 8))
+    fig = plt.figure(figsize=(19, 9.5))
     for r, (name, arm) in enumerate(arms.items()):
         st, ws = studies[name], spaces[name]
         frames, tip = arm.fk(np.zeros(12))
         pts = np.vstack([frames[:, :3, 3], tip])
         ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
         ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], "o-", color="0.2", lw=3)
-        ax.set_title(f"{name}: q = 0 skeleton")
-        _equal_3d(ax, pts)
+        ax.set_title(f"{name}: q = 0 skeleton (joints and tip)")
+        _equal_3d(ax, pts, "m")
         ax = fig.add_subplot(2, 4, 4 * r + 2, projection="3d")
         _ellipsoid(ax, st)
-        ax.set_title(f"tip compliance, isotropy {st.isotropy:.2f}")
+        ax.set_title(f"{name}: tip compliance ellipsoid, isotropy {st.isotropy:.2f}")
         for c, plane in enumerate(("xz", "yz")):
             ax = fig.add_subplot(2, 4, 4 * r + 3 + c)
             sec = ws.section(plane)
-            ax.scatter(sec[:, 0], sec[:, 1], s=2, color="tab:blue", alpha=0.5)
-            ax.plot(pts[:, "xyz".index(plane[0])], pts[:, 2], "o-", color="0.2", lw=2)
-            ax.set_xlabel(f"{plane[0]} (m)")
-            ax.set_ylabel("z (m)")
+            ax.scatter(sec[:, 0], sec[:, 1], s=2, color="tab:blue", alpha=0.5,
+                       label=f"reachable tip ({len(sec)} samples in the slab)")
+            ax.plot(pts[:, "xyz".index(plane[0])], pts[:, 2], "o-", color="0.2", lw=2, label="q = 0 skeleton")
+            ax.set_xlabel(f"{plane[0]} [m]")
+            ax.set_ylabel("z [m]")
             ax.set_aspect("equal")
-            ax.set_title(f"{'front x-z' if plane == 'xz' else 'side y-z'} section (+-40 deg), {len(sec)} pts")
-    fig.tight_layout()
-    path = folder / "reconfig.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+            ax.set_title(f"{name}: {'front x-z' if plane == 'xz' else 'side y-z'} section (joints ±40°)")
+            leg = ax.legend(loc="lower left", fontsize=7)
+            leg.legend_handles[0].set_sizes([12])  # type: ignore[union-attr]
+    fig.tight_layout(w_pad=4.0)
+    return save_figure(fig, folder / "reconfig.png")
+
+
+ELLIPSOID_AXES = (("tab:blue", "stiffest"), ("gold", "middle"), ("tab:green", "softest"))
 
 
 def _ellipsoid(ax: object, st: IsotropyStudy, n: int = 24) -> None:
-    """Semi-axes = principal compliances (m/N); a zero axis is drawn with a small clamped thickness."""
-    c = np.maximum(st.principal_compliance, 0.03 * st.principal_compliance[-1])
+    """Semi-axes = principal compliances, drawn in mm/N; a zero axis gets a small clamped thickness.
+    The legend names each coloured principal axis with its stiffness."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    c = np.maximum(st.principal_compliance, 0.03 * st.principal_compliance[-1]) * 1e3  # m/N -> mm/N
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2))
     sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
     pts = (sphere * c) @ st.principal_directions.T
     ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], color="0.8", alpha=0.4)  # type: ignore[attr-defined]
-    for k, color in enumerate(("tab:blue", "gold", "tab:green")):  # stiffest, middle, softest
+    handles: list[object] = [Patch(color="0.8", alpha=0.6, label="compliance ellipsoid (semi-axes in mm/N)")]
+    for k, (color, what) in enumerate(ELLIPSOID_AXES):  # ascending compliance: stiffest first
         d = st.principal_directions[:, k] * c[k]
         ax.plot([-d[0], d[0]], [-d[1], d[1]], [-d[2], d[2]], color=color, lw=3)  # type: ignore[attr-defined]
-    _equal_3d(ax, pts.reshape(-1, 3))
+        k_n_per_m = st.principal_stiffness[k]
+        stiff = "singular, drawn thin" if k_n_per_m is None else f"{k_n_per_m:.3g} N/m"
+        handles.append(Line2D([], [], color=color, lw=3, label=f"{what} axis: {stiff}"))
+    ax.legend(handles=handles, loc="upper left", fontsize=7)  # type: ignore[attr-defined]
+    _equal_3d(ax, pts.reshape(-1, 3), "mm/N")
 
 
-def _equal_3d(ax: object, pts: np.ndarray) -> None:
+def _equal_3d(ax: object, pts: np.ndarray, unit: str) -> None:
     mid = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
     half = 0.5 * float(np.max(pts.max(axis=0) - pts.min(axis=0))) + 1e-9
     ax.set_xlim(mid[0] - half, mid[0] + half)  # type: ignore[attr-defined]
     ax.set_ylim(mid[1] - half, mid[1] + half)  # type: ignore[attr-defined]
     ax.set_zlim(mid[2] - half, mid[2] + half)  # type: ignore[attr-defined]
-    ax.set_xlabel("x")  # type: ignore[attr-defined]
-    ax.set_ylabel("y")  # type: ignore[attr-defined]
-    ax.set_zlabel("z")  # type: ignore[attr-defined]
+    ax.set_xlabel(f"x [{unit}]")  # type: ignore[attr-defined]
+    ax.set_ylabel(f"y [{unit}]")  # type: ignore[attr-defined]
+    ax.set_zlabel(f"z [{unit}]")  # type: ignore[attr-defined]

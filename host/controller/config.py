@@ -103,7 +103,7 @@ def parse_controller(f: Fields) -> ControllerConfig:
         posture_gain=ik.number("posture_gain", d.ik.posture_gain, lo=0.0),
     )
     ic = f.sub("ic")
-    ic.reject_unknown(["damping", "barrier_weight", "energy_gain", "max_step", "boundary_fraction"])
+    ic.reject_unknown(["damping", "barrier_weight", "energy_gain", "max_step", "boundary_fraction", "margin"])
     icc = IcConfig(
         damping=ic.number("damping", d.ic.damping, lo=0.0),
         barrier_weight=ic.number("barrier_weight", d.ic.barrier_weight, lo=0.0),
@@ -112,6 +112,8 @@ def parse_controller(f: Fields) -> ControllerConfig:
         boundary_fraction=ic.number(
             "boundary_fraction", d.ic.boundary_fraction, lo=0.0, hi=1.0, lo_open=True
         ),
+        # a margin near half the range leaves no band for the reference pressures
+        margin=ic.number("margin", d.ic.margin, lo=0.0, hi=0.45),
     )
     loops = DualLoopGains(
         angle=_pid(f.sub("angle_loop"), d.loops.angle, 1e3),

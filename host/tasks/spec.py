@@ -30,6 +30,13 @@ class Task:
     duration_s: float
     source: str
 
+    @property
+    def scored_from_s(self) -> float:
+        """Start of the window the run's figures cover: after the settle and the lead-in (the figure-8
+        with its profile switching, as the paper scores it); 0 for a task without them."""
+        traj = self.trajectory
+        return float(getattr(traj, "settle_s", 0.0) + getattr(traj, "lead_in_s", 0.0))
+
     def x_d(self, t: np.ndarray | float, origin: np.ndarray) -> np.ndarray:
         return self.trajectory.sample(t, np.asarray(origin, float))
 

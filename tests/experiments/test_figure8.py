@@ -136,3 +136,40 @@ def test_json_has_both_methods(short_runs, tmp_path, capsys, monkeypatch) -> Non
     assert out["goals"]["iterative_compliance_error_max"] == 0.064
     assert out["goals"]["update_every_cycle"] is True
     assert (tmp_path / "plots" / "figure8.png").stat().st_size > 10_000
+
+
+def test_plot_scales_to_the_scored_window_marks_switches_and_has_units(tmp_path, monkeypatch) -> None:
+    """figure8.png from synthetic runs (no real-time run needed), inspected before saving."""
+    from pathlib import Path
+
+    import tools.cmd_figure8 as cmd
+    import tools.plotting
+    from experiments.figure8 import MethodRun, Series
+
+    t = np.arange(0, 10, 1 / 150)
+    ce = np.where(t < 2.0, 3.0, 0.05 + 0.01 * np.sin(t))  # a start-up transient 50x the tracking error
+    x = np.stack([0.05 * np.sin(t), 0.03 * np.sin(2 * t), np.zeros_like(t)], axis=1)
+    series = Series(t=t, tip_err_mm=np.full_like(t, 5.0), compliance_err=ce, energy_j=np.full_like(t, 200.0),
+                    x=x, x_d=x, profile=["a" if ti < 7.0 else "b" for ti in t])
+    runs = {m: MethodRun(m, Path("."), 0, series, {}) for m in ("iterative", "global")}
+    seen = {}
+
+    def keep(fig, path):
+        seen["fig"] = fig
+        return tools.plotting.save_figure(fig, path)
+
+    monkeypatch.setattr(cmd, "save_figure", keep)
+    path = cmd._plot(tmp_path, runs, 5.0)
+    a_pos, a_ce, a_en, a_xy = seen["fig"].get_axes()
+    assert 0.06 < a_ce.get_ylim()[1] < 0.2  # the tracking phase fills the panel
+    for ax in (a_pos, a_ce, a_en):
+        assert ax.get_xlabel() == "t [s]" and "[" in ax.get_ylabel()
+        labels = [tx.get_text() for tx in ax.get_legend().get_texts()]
+        assert {"iterative", "global", "profile switch", "not scored (t < 5 s)"} <= set(labels)
+        assert [ln.get_xdata()[0] for ln in ax.get_lines() if ln.get_linestyle() == ":"] == [
+            pytest.approx(7.0)]
+    assert a_xy.get_xlabel().startswith("x [mm]") and a_xy.get_ylabel().startswith("y [mm]")
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert round(im.info["dpi"][0]) >= 150

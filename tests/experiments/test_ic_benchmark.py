@@ -14,7 +14,9 @@ from experiments.ic_benchmark import run_benchmark
 from experiments.sampling import pressure_band, sample_equilibrium
 from host.controller import compliance_error
 from host.model import load_arm
+from tools import cmd_ic_benchmark
 from tools.cli import main
+from tools.cmd_ic_benchmark import unmet_goals
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +88,8 @@ def test_iterative_reduces_error_and_both_stay_within_limits(small_run, baseline
 
 def test_summary_means_are_the_per_transition_means(small_run) -> None:
     s = small_run.summary()
-    errs = [100 * t.iterative_score.compliance_error for t in small_run.transitions]
-    assert s["iterative"]["compliance_error_pct"] == pytest.approx(np.mean(errs))
+    errs = [t.iterative_score.compliance_error for t in small_run.transitions]
+    assert s["iterative"]["compliance_error_mean"] == pytest.approx(np.mean(errs))  # a fraction
     ratio = s["iterative"]["solve_time_ms"] / s["global"]["solve_time_ms"]
     assert s["time_ratio"] == pytest.approx(ratio)
 
@@ -115,12 +117,15 @@ def test_iterative_solver_calls_the_host_controller_steps(monkeypatch, baseline)
 
 
 def test_cli_json_keys_and_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["ic-benchmark", "--transitions", "2", "--json", "--de-maxiter", "10"]) == 0
+    code = main(["ic-benchmark", "--transitions", "2", "--json", "--de-maxiter", "10"])
     cap = capsys.readouterr()
     out = json.loads(cap.out)
+    # the solve-time goal is this machine's speed: met or not, the exit code says which
+    assert code == (0 if out["goals"]["met"] else 1)
+    assert out["goals"]["met"] == (not out["goals"]["unmet"])
     assert out["transitions"] == 2
     for side in ("iterative", "global"):
-        for key in ("compliance_error_pct", "solve_time_ms", "energy_J", "position_error_mm"):
+        for key in ("compliance_error_mean", "solve_time_ms", "energy_J", "position_error_mm"):
             assert np.isfinite(out[side][key])
     assert out["time_ratio"] > 0
     assert "transition 2/2" in cap.err  # progress counter on stderr
@@ -129,3 +134,25 @@ def test_cli_json_keys_and_bad_input(capsys: pytest.CaptureFixture[str]) -> None
     assert "--posture-spread" in err and "\n" not in err
     assert main(["ic-benchmark", "--seed", "-3"]) == 2
     assert "--seed" in capsys.readouterr().err
+
+
+def test_unmet_goals_are_named_with_figure_and_threshold() -> None:
+    it = {"compliance_error_mean": 0.075, "solve_time_ms": 2.0, "energy_J": 300.0}
+    assert unmet_goals({"iterative": it, "global": {"energy_J": 400.0}}) == [
+        "compliance error 7.50 % > 6.54 %"]
+    it = {"compliance_error_mean": float("nan"), "solve_time_ms": 12.25, "energy_J": 410.0}
+    assert unmet_goals({"iterative": it, "global": {"energy_J": 400.0}}) == [
+        "compliance error nan % > 6.54 %", "solve time 12.2 ms > 5 ms",
+        "energy 410.0 J >= global (DE) 400.0 J"]
+    it = {"compliance_error_mean": 0.0654, "solve_time_ms": 5.0, "energy_J": 399.0}
+    assert unmet_goals({"iterative": it, "global": {"energy_J": 400.0}}) == []
+
+
+def test_cli_exits_1_naming_the_unmet_goal(monkeypatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(cmd_ic_benchmark.GOALS, "iterative_solve_time_ms_max", 1e-6)  # never met
+    assert main(["ic-benchmark", "--transitions", "1", "--de-maxiter", "5"]) == 1
+    line = capsys.readouterr().out.splitlines()[-1]
+    assert line.startswith("goals ") and "NOT met: solve time " in line and "> 1e-06 ms" in line
+    monkeypatch.setattr(cmd_ic_benchmark, "unmet_goals", lambda out: [])  # every goal met
+    assert main(["ic-benchmark", "--transitions", "1", "--de-maxiter", "5"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].endswith(": met")

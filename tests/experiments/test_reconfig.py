@@ -68,10 +68,38 @@ def test_workspace_samples_stay_in_the_sweep_and_sections_are_slabs() -> None:
     assert pytest.approx(np.deg2rad(40.0)) == SWEEP_RAD
 
 
-def test_plot_writes_png(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_plot_writes_png(tmp_path, capsys: pytest.CaptureFixture[str], monkeypatch) -> None:
+    """Inspected before saving: units on every axis (3-D too), the ellipsoid colours named; 150 dpi."""
+    import tools.cmd_reconfig as cmd
+    import tools.plotting
+
+    seen = {}
+
+    def keep(fig, path):
+        seen["labels"] = [(ax.get_xlabel(), ax.get_ylabel(), getattr(ax, "get_zlabel", lambda: None)())
+                          for ax in fig.get_axes()]
+        seen["legends"] = [[t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else []
+                           for ax in fig.get_axes()]
+        return tools.plotting.save_figure(fig, path)
+
+    monkeypatch.setattr(cmd, "save_figure", keep)
     assert main(["reconfig", "--plot", str(tmp_path), "--samples", "200"]) == 0
     assert (tmp_path / "reconfig.png").stat().st_size > 10_000
     assert "isotropy" in capsys.readouterr().out
+    labels, legends = seen["labels"], seen["legends"]
+    assert len(labels) == 8
+    for row in (0, 4):  # per arm: skeleton (m), ellipsoid (mm/N), two sections (m)
+        assert labels[row] == ("x [m]", "y [m]", "z [m]")
+        assert labels[row + 1] == ("x [mm/N]", "y [mm/N]", "z [mm/N]")
+        assert labels[row + 2][:2] == ("x [m]", "z [m]") and labels[row + 3][:2] == ("y [m]", "z [m]")
+        ellipsoid = legends[row + 1]
+        assert [t.split(" axis:")[0] for t in ellipsoid[1:]] == ["stiffest", "middle", "softest"]
+        assert all(t.endswith("N/m") or "singular" in t for t in ellipsoid[1:])
+    assert "stiffest axis: singular, drawn thin" in legends[1]  # the straight stack at rest
+    from PIL import Image
+
+    with Image.open(tmp_path / "reconfig.png") as im:
+        assert round(im.info["dpi"][0]) >= 150
 
 
 def test_bad_samples_is_one_line_exit_2(capsys: pytest.CaptureFixture[str]) -> None:

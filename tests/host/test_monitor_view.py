@@ -210,6 +210,7 @@ def test_boot_up_heartbeat_resets_the_nodes_counters() -> None:
     before = row(mon, t, 5)
     assert (before.crc, before.counter, before.emcy, before.restarts) == (1, 1, 1, 0)
     assert before.fault_flags == flags
+    assert line(format_table(mon.snapshot(t), "x"), 5).split()[-1] == "SUPPLY_LOW"  # named, not 0x20
     skips_before = mon.rx.rejected_by_reason()["counter_skip"]
 
     t += SYNC_P
@@ -297,7 +298,7 @@ def test_table_has_header_rows_rejections_and_legend() -> None:
     assert line(text, 2).split()[1:3] == [NodeState.PRE_OPERATIONAL.name, QUIET]
     assert line(text, 1).split()[1:4] == ["-", NEVER, "-"]
     legend = text.split(f"VALVE_{N_NODES:02d}")[1]
-    for word in (OK, QUIET, NO_STATUS, STALE, "age:", "crc cnt emcy", "boots", "flags:",
+    for word in (OK, QUIET, NO_STATUS, STALE, "age:", "crc cnt emcy", "boots", "faults:",
                  *(s.name for s in NodeState)):
         assert word in legend, word
 

@@ -9,10 +9,10 @@ import time
 import can
 import pytest
 
-from dbc.names import EstopReason, NodeState, heartbeat_name, status_name
+from dbc.names import EmcyErrorCode, EstopReason, FaultFlag, NodeState, emcy_name, heartbeat_name, status_name
 from dbc.protocol import load_protocol
 from host.can_io import BusError, BusSpec, TxRx, open_bus
-from host.supervision import NodeSupervisor, SupervisionConfig
+from host.supervision import NodeSupervisor, SupervisionConfig, node_fault_report
 
 PROTO = load_protocol()
 _channels = itertools.count()
@@ -244,3 +244,50 @@ def test_latched_lost_node_does_not_recover() -> None:
     assert sup.lost[0]
     _silent_cycles(sup, range(1, 25), n=1)
     assert not sup.lost[0]
+
+
+def test_emcy_and_fault_flags_are_named_counted_and_their_clearing_logged(buses) -> None:
+    """An EMCY reads by its value-table name, a heartbeat's flags by bit name; a flag that comes down is
+    an event too; the report counts per node and kind and says the run was degraded."""
+    host_bus, node_bus = buses
+    sup, io = make(host_bus)
+    nodes = ScriptedNodes(node_bus)
+    emcy = {nn: PROTO.sender(emcy_name(nn)) for nn in (3, 4)}
+    nodes.cycle()
+    hold = int(FaultFlag.WATCHDOG_HOLD)
+    for nn in (3, 4):
+        node_bus.send(emcy[nn].encode({"error_code": int(EmcyErrorCode.WATCHDOG_HOLD), "fault_flags": hold}))
+    node_bus.send(nodes.heartbeat[3].encode({"state": 2, "fault_flags": hold}))  # still held: no news
+    io.poll()
+    sup.end_cycle(0.0)
+    node_bus.send(nodes.heartbeat[3].encode({"state": 2, "fault_flags": 0}))  # node 3's hold ended
+    node_bus.send(nodes.heartbeat[4].encode({"state": 2, "fault_flags": hold | int(FaultFlag.SUPPLY_LOW)}))
+    io.poll()
+    sup.end_cycle(0.0067)
+    lines = [(e.node, e.kind, e.detail) for e in sup.take_events() if e.kind != "state"]
+    assert lines == [
+        (3, "emcy", "WATCHDOG_HOLD (flags now: WATCHDOG_HOLD)"),
+        (4, "emcy", "WATCHDOG_HOLD (flags now: WATCHDOG_HOLD)"),
+        (3, "cleared", "fault cleared: WATCHDOG_HOLD"),
+        (4, "fault", "set: SUPPLY_LOW"),
+    ]
+    r = node_fault_report(sup)
+    assert r["emcy_by_node"] == {"03": {"WATCHDOG_HOLD": 1}, "04": {"WATCHDOG_HOLD": 1}}
+    assert r["faults_by_kind"] == {"SUPPLY_LOW": 1, "WATCHDOG_HOLD": 2}
+    assert r["emcy_total"] == 2 and r["faults_total"] == 3 and r["lost_total"] == 0
+    assert r["degraded"] == ["SUPPLY_LOW on VALVE_04", "WATCHDOG_HOLD on 2 nodes (VALVE_03, VALVE_04)"]
+    assert sup.table()[3]["faults"] == ["WATCHDOG_HOLD", "SUPPLY_LOW"]
+
+
+def test_a_clean_run_reports_no_node_fault_and_a_lost_node_is_named(buses) -> None:
+    host_bus, node_bus = buses
+    sup, io = make(host_bus)
+    nodes = ScriptedNodes(node_bus)
+    reports = []
+    for k in range(6):  # node 11 falls silent from cycle 3 on
+        nodes.cycle(silent={11} if k >= 3 else frozenset())
+        io.poll()
+        sup.end_cycle(k / 150)
+        reports.append(node_fault_report(sup))
+    assert reports[2]["degraded"] == [] and reports[4]["degraded"] == []
+    assert reports[5]["degraded"] == ["lost VALVE_11"] and reports[5]["lost_total"] == 1

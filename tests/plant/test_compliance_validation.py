@@ -56,9 +56,9 @@ def test_regulated_pressures_meet_the_goal(arm: ArmModel) -> None:
 
 
 def test_cli_json_has_the_documented_keys(tmp_path, capsys) -> None:
-    png = tmp_path / "fig.png"
+    png = tmp_path / "plots" / "compliance_validation.png"  # --plot DIR, as for every command
     code = main(["validate-compliance", "--source", "ideal", "--cases", "1", "--directions", "2",
-                 "--seed", "3", "--json", "--plot", str(png)])
+                 "--seed", "3", "--json", "--plot", str(tmp_path / "plots")])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"cases", "mean_relative_error"}
@@ -69,6 +69,43 @@ def test_cli_json_has_the_documented_keys(tmp_path, capsys) -> None:
     errors = [d["relative_error"] for d in case["directions"]]
     assert out["mean_relative_error"] == pytest.approx(np.mean(errors))
     assert png.stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(png) as im:
+        assert round(im.info["dpi"][0]) >= 150
+
+
+def test_plot_names_e1_e2_and_the_force(tmp_path, monkeypatch) -> None:
+    """The figure is inspected before saving: each panel says what e1, e2 are and how large the force is."""
+    import tools.cmd_validate_compliance as cmd
+    from plant.compliance_validation import CaseResult, DirectionResult, ValidationResult
+
+    plane = [[0.6, 0.8, 0.0], [-0.8, 0.6, 0.0]]
+    c1, c2 = 0.02, 0.01  # m/N along e1, e2
+    dirs = []
+    for ang in np.linspace(0, 2 * np.pi, 4, endpoint=False):
+        f = 0.5 * (np.cos(ang) * np.array(plane[0]) + np.sin(ang) * np.array(plane[1]))  # |f| = 0.5 N
+        dx = c1 * (f @ plane[0]) * np.array(plane[0]) + c2 * (f @ plane[1]) * np.array(plane[1])
+        dirs.append(DirectionResult(f.tolist(), (1.01 * dx).tolist(), dx.tolist(), 0.01))
+    case = CaseResult([200.0] * 24, [0.0] * 12, [0.0] * 12, [0, 0, -1], [1e-4, c2, c1], plane, 1.0, True,
+                      dirs)
+    seen = {}
+    monkeypatch.setattr(cmd, "save_figure", lambda fig, path: seen.setdefault("fig", fig) and path)
+    cmd._plot(ValidationResult("baseline", "ideal", 0, [case, case]), tmp_path)
+    fig = seen["fig"]
+    axes = [ax for ax in fig.get_axes() if ax.get_visible()]
+    assert len(axes) == 2
+    for ax in axes:
+        assert "|f| = 0.5 N" in ax.get_title()
+        assert "e1 = (+0.60, +0.80, +0.00), e2 = (-0.80, +0.60, +0.00)" in ax.get_title()
+        assert ax.get_xlabel() == "tip displacement along e1 [mm]"
+        assert ax.get_ylabel() == "tip displacement along e2 [mm]"
+    assert "e1, e2: the model's two most compliant principal directions" in fig._suptitle.get_text()
+    (legend,) = fig.legends
+    assert len(legend.get_texts()) == 4
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
 
 
 def test_cli_reports_bad_input_on_one_line(capsys) -> None:
@@ -76,7 +113,7 @@ def test_cli_reports_bad_input_on_one_line(capsys) -> None:
     err = capsys.readouterr().err
     assert "no such morphology file" in err and "Traceback" not in err
     assert main(["validate-compliance", "--cases", "0"]) == 2
-    assert "cases = 0" in capsys.readouterr().err
+    assert "argument --cases: expected an integer >= 1, got '0'" in capsys.readouterr().err
 
 
 def test_bad_config_is_rejected() -> None:

@@ -29,7 +29,18 @@ OUT_OF_DOMAIN = [
     ("bench", "--seconds", "0"), ("bench", "--seconds", "nan"), ("bench", "--wait-for-host", "-1"),
     ("bus-report", "--bitrate", "0"), ("bus-report", "--rate-hz", "-150"),
     ("bus-report", "--jitter-ms", "-1"),
+    ("demo", "--cycles", "0"), ("demo", "--period", "-4"),
+    ("figure8", "--cycles", "0"), ("figure8", "--period", "0"), ("figure8", "--settle", "-1"),
+    ("figure8", "--lead-in", "-1"), ("figure8", "--de-maxiter", "0"), ("figure8", "--de-popsize", "0"),
+    ("hil", "--rate-hz", "0"), ("hil", "--seed", "-1"),
+    ("host", "--rate-hz", "0"), ("host", "--duration", "-1"),
+    ("ic-benchmark", "--transitions", "0"), ("ic-benchmark", "--seed", "-3"),
+    ("ic-benchmark", "--posture-spread", "0"), ("ic-benchmark", "--de-maxiter", "0"),
+    ("ic-benchmark", "--de-popsize", "-2"),
+    ("reconfig", "--samples", "0"), ("reconfig", "--seed", "-1"),
     ("step-response", "--volume-ml", "0"), ("step-response", "--duration-s", "-1"),
+    ("validate-compliance", "--cases", "0"), ("validate-compliance", "--directions", "0"),
+    ("validate-compliance", "--seed", "-1"), ("validate-compliance", "--displacement-mm", "inf"),
 ]
 
 
@@ -139,3 +150,11 @@ def test_socketcan_on_a_kernel_without_it_says_what_to_use_instead(
     err = capsys.readouterr().err.strip()
     assert "no SocketCAN (CONFIG_CAN" in err and len(err.splitlines()) == 1
 
+
+def test_demo_help_describes_both_clocks_with_values(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+    assert "virtual (default): host and emulated arm in this one process" in text
+    assert "realtime: the bench in a child process" in text and "after 15 silent cycles" in text
+    assert "(default 3, as the paper)" in text
+    assert "_CYCLES" not in text and "WHOLE_SYSTEM" not in text  # values, not constants' names

@@ -66,6 +66,13 @@ def test_json_has_exactly_the_documented_keys_with_sane_values(demo) -> None:
     assert js["position_rmse_mm"] == pytest.approx(math.sqrt(sum(e * e for e in err) / len(err)))
     # the task is 2 s settle + 3 s lead-in + a quarter of a 4 s loop = 6 s: exactly 900 cycles at 150 Hz
     assert summary["metrics"]["control_cycles"] == 900
+    # one definition of each figure: what the demo prints is the host's summary.json metrics
+    m = summary["metrics"]
+    assert m["scored_from_s"] == 5.0 and m["scored_cycles"] == 150 and js["figures_over"] == "t >= 5 s"
+    assert (js["position_rmse_mm"], js["compliance_error"], js["energy_J_mean"]) == (
+        m["tip_rmse_mm"], m["compliance_error_mean"], m["system_energy_mean_j"])
+    assert m["whole_run"]["tip_rmse_mm"] != m["tip_rmse_mm"]  # the settle and lead-in are not scored
+    assert js["node_faults"] == [] and summary["node_faults"]["emcy_total"] == 0  # a clean run
 
 
 def test_run_folder_holds_trace_recording_plots_and_reports(demo) -> None:
@@ -113,3 +120,128 @@ def test_period_override_keeps_the_switch_every_half_loop() -> None:
     times = task.compliance.times_s
     assert len(times) >= 4 and math.isclose(times[1], 5.0 + 4.0)  # the first switch ends the first half-loop
     assert all(math.isclose(b - a, 4.0) for a, b in itertools.pairwise(times[1:]))
+
+
+# ----------------------------------------------------------------------------------------- plots
+# The figures are built from a synthetic state.csv (no run needed): what they show is checked on the
+# matplotlib Figure before saving, the saved PNG's resolution from its pixel size.
+
+def _synthetic_state(path: Path, seconds: float = 12.0, switch_s: float = 8.0) -> Path:
+    """A state log with every column: a large start-up transient (t < 2 s) in the compliance error, a
+    profile switch at ``switch_s`` and pressures whose measured value lags the commanded one."""
+    import csv
+
+    from host.logging.state_log import COLUMNS
+
+    n = int(seconds * 150)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS)
+        for k in range(n):
+            t = k / 150.0
+            row = {c: 0.0 for c in COLUMNS}
+            row.update(t_s=t, cycle=k, profile="x-soft/y-stiff" if t < switch_s else "x-stiff/y-soft",
+                       compliance_err=(2.0 if t < 2.0 else 0.05 + 0.01 * math.sin(t)),
+                       energy_j=150.0 + t, x_x=0.01 * math.sin(t), x_y=0.01 * math.cos(t),
+                       x_d_x=0.01 * math.sin(t), x_d_y=0.01 * math.cos(t))
+            for i in range(24):
+                row[f"p_cmd{i:02d}_kpa"] = 100.0 + 2 * i + 20.0 * math.sin(t + i)
+                row[f"p{i:02d}_kpa"] = 100.0 + 2 * i + 20.0 * math.sin(t + i - 0.2)
+            w.writerow([row[c] for c in COLUMNS])
+    return path
+
+
+def _columns(path: Path):
+    import numpy as np
+
+    from tools.cmd_demo import _read_state
+
+    cols, profile = _read_state(path)
+    return {k: np.asarray(v) for k, v in cols.items()}, profile
+
+
+def test_pressures_plot_has_one_panel_per_axis_with_both_muscles_and_one_legend(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from tools.cmd_demo import PAIR_COLOURS, pressures_figure
+
+    c, profile = _columns(_synthetic_state(tmp_path / "state.csv"))
+    fig = pressures_figure(c["t_s"], c, profile)
+    try:
+        axes = fig.get_axes()
+        assert len(axes) == 12
+        for k, ax in enumerate(axes):  # k = 2j + a, muscles 4j + 2a (+) and 4j + 2a + 1 (-), node = i + 1
+            j, a = divmod(k, 2)
+            plus = 4 * j + 2 * a
+            nodes = f"nodes {plus + 1:02d} (+) / {plus + 2:02d} (−)"
+            assert ax.get_title() == f"joint {j} axis {a} (q{k}): {nodes}"
+            data = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == c["t_s"].size]
+            assert len(data) == 4  # measured and commanded of both muscles
+            styles = [(ln.get_color(), ln.get_linestyle()) for ln in data]
+            assert styles == [(PAIR_COLOURS[0], "-"), (PAIR_COLOURS[0], "--"),
+                              (PAIR_COLOURS[1], "-"), (PAIR_COLOURS[1], "--")]
+            np.testing.assert_array_equal(data[0].get_ydata(), c[f"p{plus:02d}_kpa"])
+            np.testing.assert_array_equal(data[1].get_ydata(), c[f"p_cmd{plus:02d}_kpa"])
+            np.testing.assert_array_equal(data[2].get_ydata(), c[f"p{plus + 1:02d}_kpa"])
+            np.testing.assert_array_equal(data[3].get_ydata(), c[f"p_cmd{plus + 1:02d}_kpa"])
+            assert ax.get_legend() is None  # one shared legend, not twelve
+        assert axes[0].get_ylabel() == "gauge pressure [kPa]" and axes[-1].get_xlabel() == "t [s]"
+        (legend,) = fig.legends
+        labels = [t.get_text() for t in legend.get_texts()]
+        assert labels[:4] == ["+ muscle (leading), measured", "+ muscle, commanded",
+                              "− muscle (trailing), measured", "− muscle, commanded"]
+        assert "compliance profile switch" in labels
+    finally:
+        plt.close(fig)
+
+
+def test_compliance_plot_scales_to_the_scored_window_and_marks_it_and_the_switch(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tools.cmd_demo import compliance_figure
+
+    c, profile = _columns(_synthetic_state(tmp_path / "state.csv", switch_s=8.0))
+    fig = compliance_figure(c["t_s"], c["compliance_err"], profile, scored_from_s=5.0)
+    try:
+        (ax,) = fig.get_axes()
+        lo, hi = ax.get_ylim()
+        # the scored part peaks at 0.06; the 2.0 start-up transient is clipped, not squashing it
+        assert lo == 0.0 and 0.06 <= hi < 0.2
+        assert "clipped" in ax.get_title()
+        assert ax.get_ylabel() == "relative compliance error [-]" and ax.get_xlabel() == "t [s]"
+        (span,) = ax.patches  # the scored window, t >= 5 s to the end
+        x0, x1 = span.get_x(), span.get_x() + span.get_width()
+        assert x0 == pytest.approx(5.0) and x1 == pytest.approx(c["t_s"][-1])
+        switches = [ln for ln in ax.get_lines() if ln.get_linestyle() == ":"]
+        assert [ln.get_xdata()[0] for ln in switches] == [pytest.approx(8.0)]
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert "scored window (t ≥ 5 s)" in labels and "compliance profile switch" in labels
+        scored = c["compliance_err"][c["t_s"] >= 5.0]
+        assert f"mean over the scored window: {scored.mean():.3f}" in labels
+        texts = {t.get_text().strip() for t in ax.texts}
+        assert {"x-soft/y-stiff", "x-stiff/y-soft"} <= texts  # each stretch named
+    finally:
+        plt.close(fig)
+
+
+def test_write_plots_saves_every_figure_at_150_dpi_or_more(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from tools.cmd_demo import write_plots
+
+    files = write_plots(_synthetic_state(tmp_path / "state.csv"), tmp_path, scored_from_s=5.0)
+    assert sorted(p.name for p in files) == ["compliance_error.png", "energy.png", "pressures.png",
+                                             "tip_path.png"]
+    for p in files:
+        with Image.open(p) as im:
+            dpi = im.info.get("dpi", (0, 0))
+            assert round(dpi[0]) >= 150, (p.name, dpi)
+    with Image.open(tmp_path / "pressures.png") as im:
+        assert im.size[0] >= 15 * 150  # 15 in wide: twelve panels stay legible

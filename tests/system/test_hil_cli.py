@@ -92,7 +92,7 @@ def test_missing_scenario_and_bad_rate(tmp_path: Path, capsys: pytest.CaptureFix
     assert "nope.toml" in capsys.readouterr().err
     shipped = Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "hil" / "nominal_hold.toml"
     assert main(["hil", str(shipped), "--rate-hz", "0"]) == 2
-    assert "--rate-hz 0" in capsys.readouterr().err
+    assert "argument --rate-hz: expected a number > 0, got '0'" in capsys.readouterr().err
 
 
 def test_the_real_time_bench_refuses_a_host_stall(capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,12 +16,15 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from dataclasses import replace
+from datetime import datetime
 from pathlib import Path
 
+import can
 import pytest
 
 from bench.scenario import parse_scenario
 from bench.system import realtime_problem, run_system
+from dbc.protocol import load_protocol
 from host.config import HostConfig
 from host.errors import ConfigError, UmarmError
 from host.tasks import parse_task
@@ -128,3 +131,42 @@ def test_bad_inputs_fail_before_anything_runs(tmp_path: Path) -> None:
     with pytest.raises(UmarmError, match="clock 'wall': expected one of virtual, realtime"):
         run_system("baseline", HOLD, tmp_path / "d", clock="wall")
     assert not any((tmp_path / n).exists() for n in "abcd")
+
+
+def test_both_traces_read_in_order_on_one_clock(tmp_path: Path, clock: str) -> None:
+    """The host's and the bench's CAN traces replay in order (``can.LogReader``, as ``can.player`` reads
+    them), each on one clock: timestamps never go backwards, start at the measurement start (the header
+    names today, not 1970), and the host's SYNCs lie on its cycle grid. Real time: the host's trace was
+    written over a ``unix:`` bus and the bench's by the child process, on two machines' worth of clocks
+    had either used a sender's stamp."""
+    hold = parse_task({"trajectory": {"kind": "hold", "duration_s": 1.5}}, "hold.toml")
+    run = run_system("baseline", hold, tmp_path / "run", host_config=cfg_for(clock), clock=clock,
+                     keep_transmissions=clock == "virtual", linger_s=0.2)
+    proto = load_protocol()
+    sync_id = proto.message("HOST_SYNC").frame_id
+    year = str(datetime.now().year)
+    spans = {}
+    for name, path in (("host", run.trace), ("bench", run.run_dir / "bench_trace.asc")):
+        header = path.read_text(encoding="ascii", errors="replace").splitlines()[:3]
+        assert any(line.startswith("date ") and year in line for line in header), (name, header)
+        frames = list(can.LogReader(str(path)))
+        assert len(frames) > 1000, name  # 1.5 s of 150 Hz cycles at 54 frames each, and start-up
+        ts = [m.timestamp for m in frames]
+        back = [(i, ts[i - 1], ts[i]) for i in range(1, len(ts)) if ts[i] < ts[i - 1]]
+        assert not back, f"{name}: {len(back)} steps back in time, first {back[0]}"
+        for m in frames:  # every frame is the DBC's
+            if not m.is_error_frame:
+                proto.db.get_message_by_frame_id(m.arbitration_id).decode(m.data)
+        spans[name] = ts[-1] - ts[0]
+        # the control loop's last 100 SYNCs (start-up sends its own, counted on no grid)
+        syncs = [m for m in frames if m.arbitration_id == sync_id][-100:]
+        cycles = [int(proto.db.decode_message(sync_id, m.data)["cycle"]) for m in syncs]
+        if name == "host":
+            # one clock: the time between two SYNCs is their cycle difference on the 150 Hz grid, give or
+            # take how late the host woke (the trace's host time stamps every send)
+            late_s = run.summary["timing"]["lateness_us_max"] / 1e6
+            grid_s = (cycles[-1] - cycles[0]) / run.summary["rate_hz"]
+            assert abs((syncs[-1].timestamp - syncs[0].timestamp) - grid_s) <= late_s + 2e-3
+    # both traces cover the same run, not two clocks' worth of time apart
+    assert 1.5 < spans["host"] < 1.5 + run.summary["startup_s"] + 2.0
+    assert 1.5 < spans["bench"] < spans["host"] + 2.0
