@@ -234,13 +234,13 @@ class Controller:
         they are for logs and metrics, so they stay off the time-critical path."""
         arm = self.arm
         q = np.minimum(np.maximum(meas.q, arm.q_min), arm.q_max)
-        pose = arm.pose(q)
-        out.x = pose.tip
         every = self.cfg.measured_compliance_every
+        p = None
         if every and (self.cycle - 1) % every == 0:
-            out.C_meas = arm.task_compliance(
-                q, np.minimum(np.maximum(meas.p, arm.p_min), arm.p_max), self.cfg.gravity, pose=pose
-            )
+            p = np.minimum(np.maximum(meas.p, arm.p_min), arm.p_max)
+        out.x, C_meas = arm.tip_and_compliance(q, p, self.cfg.gravity)  # one pass for both
+        if C_meas is not None:
+            out.C_meas = C_meas
         return out
 
     def step_and_diagnose(self, meas: Measurement, t: float) -> StepOutput:

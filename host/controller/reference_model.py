@@ -1,9 +1,10 @@
 """The model evaluated once per cycle at the controller's reference state (q_d, u_d), fused.
 
 ``ArmModel.evaluate`` plus ``ArmModel.trailing_map`` would run the forward kinematics and the muscle
-terms twice per cycle; this composes the same host.model pieces from one kinematic pass and one muscle
-pass, which is what keeps the whole IK + IC + PID step under a millisecond. The tests check it against
-``ArmModel.evaluate`` / ``trailing_pressures`` so the two cannot drift apart.
+terms twice per cycle; this takes everything the cycle needs (the trailing map for the IC step, the
+volumes for the energy loop, the link frames for the logs) from the model's one fused pass
+(host/model/fused.py). tests/model/test_fused.py checks it against the model stated term by term and
+tests/host/test_controller_lockstep.py against ``ArmModel.evaluate`` so they cannot drift apart.
 """
 
 from __future__ import annotations
@@ -12,9 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.model import actuation, compliance, mckibben
-from host.model.arm import LEADING_MUSCLES, TRAILING_MUSCLES, ArmModel
-from host.model.kinematics import tip_jacobian
+from host.model.arm import ArmModel
 
 
 @dataclass(frozen=True)
@@ -35,35 +34,6 @@ class ReferenceState:
 
 
 def evaluate_reference(arm: ArmModel, q: np.ndarray, u: np.ndarray, gravity: bool = True) -> ReferenceState:
-    pose = arm.chain.pose(q)
-    J = tip_jacobian(pose)
-    terms = arm.act.terms(q)
-    T, Ainv = actuation.trailing_map(terms)
-    tau_other = arm.grav.torque(pose) if gravity else np.zeros(12)
-    t_off = (-np.einsum("jab,jb->ja", Ainv, tau_other.reshape(6, 2))).reshape(-1)
-    T_pairs = arm.block_diagonal(T)
-    p = np.empty(24)
-    p[LEADING_MUSCLES] = u
-    p[TRAILING_MUSCLES] = T_pairs @ u + t_off
-    K = arm.block_diagonal(actuation.stiffness_blocks(terms, p))
-    if gravity:
-        K += arm.grav.hessian(pose)
-    _C_q, JC, C_x = compliance.task_compliance(J, K)
-    G_tilde = actuation.reduced_stiffness_map(terms, T)
-    J_c = compliance.compliance_jacobian(JC, G_tilde)
-    V = mckibben.volume(terms.L, arm.act.B, arm.act.N).reshape(-1)
-    return ReferenceState(
-        q=q,
-        u=u,
-        p=p,
-        tip=pose.tip,
-        J=J,
-        C_x=C_x,
-        c_vec=compliance.vec_sym3(C_x),
-        J_c=J_c,
-        T_pairs=T_pairs,
-        t_offset=t_off,
-        volumes=V,
-        joint_energy=(p * V).reshape(12, 2).sum(axis=1),
-        link_frames=pose.link_frames,
-    )
+    q = np.asarray(q, dtype=float)
+    u = np.asarray(u, dtype=float)
+    return ReferenceState(q, u, *arm.fused.reference_terms(q, u, gravity))

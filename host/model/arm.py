@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from host.model import actuation, compliance, mckibben
+from host.model import actuation
 from host.model.actuation import Actuation, ActuatorTerms
+from host.model.fused import BLOCK_FLAT, FusedModel
 from host.model.gravity import Gravity
 from host.model.kinematics import Chain, Pose, tip_jacobian
 from host.model.mckibben import tension
@@ -23,9 +24,7 @@ from host.model.morphology_file import load_morphology
 
 LEADING_MUSCLES = (4 * np.arange(N_UJOINTS)[:, None] + 2 * np.arange(2)[None, :]).reshape(-1)  # (12,)
 TRAILING_MUSCLES = LEADING_MUSCLES + 1
-# Flat indices into a 12x12 matrix of the six 2x2 diagonal blocks, in (j, row, col) order.
-_BLOCK_FLAT = ((2 * np.arange(N_UJOINTS)[:, None, None] + np.arange(2)[None, :, None]) * N_AXES
-               + 2 * np.arange(N_UJOINTS)[:, None, None] + np.arange(2)[None, None, :]).reshape(-1)
+_BLOCK_FLAT = BLOCK_FLAT  # flat indices of the six 2x2 diagonal blocks of a 12x12 matrix, (j, row, col)
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +65,7 @@ class ArmModel:
         self.chain = Chain(morph)
         self.act = Actuation(morph)
         self.grav = Gravity(morph)
+        self.fused = FusedModel(self.chain, self.act.routing, self.act.B, self.act.N, self.grav)
         self.q_min = morph.q_min
         self.q_max = morph.q_max
         self.p_min = morph.p_min_pa
@@ -258,48 +258,34 @@ class ArmModel:
 
     # ---------------------------------------------------------------------------------- compliance
     def evaluate(self, q: np.ndarray, p: np.ndarray, gravity: bool = True) -> ModelState:
-        """Tip, J, K_q, C_q, C_x, J_c, principal compliances and energies at (q, p), one FK pass."""
+        """Tip, J, K_q, C_q, C_x, J_c, principal compliances and energies at (q, p), one fused pass
+        (host/model/fused.py; tests/model/test_fused.py checks it against the term-by-term functions)."""
         q = np.asarray(q, dtype=float)
-        pose = self.chain.pose(q)
-        terms = self.act.terms(q)
-        tmap = actuation.trailing_map(terms)
-        return self._evaluate(q, np.asarray(p, dtype=float), gravity, pose, terms, tmap)
+        p = np.asarray(p, dtype=float)
+        return ModelState(q, *self._with_gravity(self.fused.state_terms(q, p, None, gravity), gravity))
 
     def evaluate_leading(self, q: np.ndarray, u: np.ndarray, gravity: bool = True) -> ModelState:
         """:meth:`evaluate` at the pressures that hold q with leading pressures u (trailing solved)."""
         q = np.asarray(q, dtype=float)
         u = np.asarray(u, dtype=float)
-        pose = self.chain.pose(q)
-        terms = self.act.terms(q)
-        T, Ainv = tmap = actuation.trailing_map(terms)
-        trail = np.einsum("jab,jb->ja", T, u.reshape(N_UJOINTS, 2))
-        if gravity:
-            trail -= np.einsum("jab,jb->ja", Ainv, self.grav.torque(pose).reshape(N_UJOINTS, 2))
-        p = self.assemble_pressures(u, trail.reshape(-1))
-        return self._evaluate(q, p, gravity, pose, terms, tmap)
+        return ModelState(q, *self._with_gravity(self.fused.state_terms(q, None, u, gravity), gravity))
 
-    def _evaluate(self, q: np.ndarray, p: np.ndarray, gravity: bool, pose: Pose, terms: ActuatorTerms,
-                  tmap: tuple[np.ndarray, np.ndarray]) -> ModelState:
-        J = tip_jacobian(pose)
-        K = self.grav.hessian(pose) if gravity else np.zeros((N_AXES, N_AXES))
-        K.flat[_BLOCK_FLAT] += actuation.stiffness_blocks(terms, p).reshape(-1)
-        C_q, JC, C_x = compliance.task_compliance(J, K)
-        G_tilde = actuation.reduced_stiffness_map(terms, tmap[0])
-        J_c = compliance.compliance_jacobian(JC, G_tilde)
-        w, V, iso = compliance.principal(C_x)
-        pv = p * mckibben.volume(terms.L, self.act.B, self.act.N).reshape(-1)
-        return ModelState(q, p, gravity, pose.tip, J, K, C_q, C_x, compliance.vec_sym3(C_x), J_c, G_tilde,
-                          w, V, iso, float(pv.sum()), pv[0::2] + pv[1::2])
+    @staticmethod
+    def _with_gravity(terms: tuple, gravity: bool) -> tuple:
+        return (terms[0], gravity, *terms[1:])
 
     def task_compliance(self, q: np.ndarray, p: np.ndarray, gravity: bool = True,
                         pose: Pose | None = None) -> np.ndarray:
-        """C_x (3, 3) m/N, from one FK pass (``pose``, if given, must be ``self.pose(q)``)."""
-        if pose is None:
-            pose = self.pose(q)
-        K = self.block_diagonal(self.actuator_stiffness_blocks(q, p))
-        if gravity:
-            K = K + self.grav.hessian(pose)
-        return compliance.task_compliance(tip_jacobian(pose), K)[2]
+        """C_x (3, 3) m/N at (q, p), one fused pass (``pose`` is accepted for callers that have one and
+        ignored: the fused pass recomputes the chain for less than reading it would cost)."""
+        return self.fused.tip_and_compliance(np.asarray(q, dtype=float), np.asarray(p, dtype=float),
+                                             gravity)[1]
+
+    def tip_and_compliance(self, q: np.ndarray, p: np.ndarray | None,
+                           gravity: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """(tip (3,), C_x (3, 3)) at (q, p) from one pass; C_x is None when p is None (tip only)."""
+        return self.fused.tip_and_compliance(np.asarray(q, dtype=float),
+                                             None if p is None else np.asarray(p, dtype=float), gravity)
 
     def compliance_jacobian(self, q: np.ndarray, u: np.ndarray, gravity: bool = True) -> np.ndarray:
         """J_c (6, 12) at (q, u): d vec(C_x) / d u with the trailing pressures following the balance."""
