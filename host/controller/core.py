@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from host.controller import compiled
 from host.controller.config import ControllerConfig
 from host.controller.dual_loop import DualLoop
 from host.controller.ic import ic_step
@@ -102,6 +103,27 @@ class Controller:
         self.cycle = 0
         self.compliance_updates = 0  # cycles that changed the leading pressures (IC step or strategy)
         self.started = False
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run each compiled kernel once, with arrays of the kinds a cycle passes (host.controller.kernels,
+        host.model.kernels): on a cold numba cache they compile here, at start-up (seconds), instead of
+        in the first control cycle. A warm cache makes this a few hundred microseconds; without numba
+        it is skipped."""
+        if compiled.kernels() is None:
+            return
+        arm, cfg, ref = self.arm, self.cfg, self.ref
+        ik_step(ref.q, ref.tip, ref.J, ref.tip.copy(), arm.q_min, arm.q_max, cfg.ik, self.q_neutral,
+                self.posture_weight * cfg.posture_energy_gain)
+        ic_step(ref.u, ref.c_vec, ref.c_vec.copy(), np.ones(6), ref.J_c, ref.T_pairs, ref.t_offset,
+                ref.volumes, self.p_lo, self.p_hi, cfg.ic)
+        loops = DualLoop(cfg.loops, 12, self.p_lo, self.p_hi)  # a throwaway: the real one keeps its state
+        e = ref.joint_energy
+        for _ in range(2):  # the second call has a previous measurement
+            loops.step(ref.q, ref.q.copy(), e, e.copy(), np.ones(12), e, e, self.dt, integrate=True)
+        arm.fused.volumes(ref.q.copy())
+        arm.tip_and_compliance(ref.q.copy(), ref.p.copy(), cfg.gravity)
+        arm.tip_and_compliance(ref.q.copy(), None, cfg.gravity)
 
     # ---------------------------------------------------------------------------------------------
     def reset(self, meas: Measurement) -> None:
@@ -191,7 +213,7 @@ class Controller:
         self.posture_weight = np.minimum(np.maximum(e_d / max(float(e_d.mean()), 1e-12) - 1.0, 0.0), 5.0)
 
         # dual loop on the measurement
-        V = arm.muscle_volumes(meas.q)
+        V = arm.fused.volumes(meas.q)  # ArmModel.muscle_volumes, compiled where numba is
         pv = (meas.p * V).reshape(12, 2)
         e_meas = pv.sum(axis=1)
         v_pair = V.reshape(12, 2).sum(axis=1)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from host.controller import compiled
 from host.controller.pid import PidGains, VectorPid
 
 
@@ -39,6 +40,7 @@ class DualLoop:
         self.energy = VectorPid(gains.energy, n_pairs)
         self.p_min_plus, self.p_min_minus = np.asarray(p_min, float)[0::2], np.asarray(p_min, float)[1::2]
         self.p_max_plus, self.p_max_minus = np.asarray(p_max, float)[0::2], np.asarray(p_max, float)[1::2]
+        self._gains: tuple[np.ndarray, np.ndarray] | None = None  # packed for the compiled step
 
     def reset(self) -> None:
         self.angle.reset()
@@ -63,6 +65,47 @@ class DualLoop:
         dt: float,
         integrate: bool = True,
     ) -> PairCommand:
+        k = compiled.kernels()
+        n = self.p_min_plus.shape[0]
+        if k is not None and all(a.shape == (n,) for a in (q_d, q, e_d, e, volume_pair, ff_plus, ff_minus)):
+            return self._step_compiled(k, q_d, q, e_d, e, volume_pair, ff_plus, ff_minus, dt, integrate)
+        return self.step_numpy(q_d, q, e_d, e, volume_pair, ff_plus, ff_minus, dt, integrate)
+
+    def _step_compiled(self, k, q_d, q, e_d, e, volume_pair, ff_plus, ff_minus, dt, integrate) -> PairCommand:
+        """:meth:`step` as one compiled call (host.controller.kernels.dual_loop_step): both PIDs and the
+        bounds, with the PIDs' state kept in the same arrays and with the same updates as their own step."""
+        ang, en = self.angle, self.energy
+        if self._gains is None:
+            self._gains = tuple(np.array([g.kp, g.ki, g.kd, g.out_limit, g.i_limit, g.d_cutoff_hz], float)
+                                for g in (ang.g, en.g))
+        pa, pe = ang.prev_meas, en.prev_meas
+        integrate = bool(integrate)
+        p_plus, p_minus, d, c, int_a, int_e = k.dual_loop_step(
+            q_d, q, e_d, e, volume_pair, ff_plus, ff_minus, float(dt), integrate,
+            self._gains[0], ang.integral, ang.d_state, q if pa is None else pa, pa is not None,
+            self._gains[1], en.integral, en.d_state, e if pe is None else pe, pe is not None,
+            self.p_min_plus, self.p_min_minus, self.p_max_plus, self.p_max_minus,
+        )
+        for pid, integral, meas in ((ang, int_a, q), (en, int_e, None)):
+            if pid.g.kd:
+                pid.prev_meas = (meas if meas is not None else e / volume_pair).copy()
+            if integrate and pid.g.ki:
+                pid.integral = integral
+        return PairCommand(p_plus, p_minus, d, c)
+
+    def step_numpy(
+        self,
+        q_d: np.ndarray,
+        q: np.ndarray,
+        e_d: np.ndarray,
+        e: np.ndarray,
+        volume_pair: np.ndarray,
+        ff_plus: np.ndarray,
+        ff_minus: np.ndarray,
+        dt: float,
+        integrate: bool = True,
+    ) -> PairCommand:
+        """:meth:`step` in numpy (each PID by its own step): the reference and the fallback."""
         d = self.angle.step(q_d - q, q, dt, integrate)
         e_norm = e / volume_pair
         c = self.energy.step(e_d / volume_pair - e_norm, e_norm, dt, integrate)

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from host.controller import compiled
+
 
 @dataclass(frozen=True)
 class IcConfig:
@@ -76,6 +78,34 @@ def ic_step(
 ) -> IcResult:
     """u, t_offset: (12,) Pa; c_vec, c_target, weights: (6,); J_c (6, 12) per Pa; T_pairs (12, 12);
     volumes (24,) m³ in muscle order; p_min, p_max (24,) Pa in muscle order."""
+    k = compiled.kernels()
+    if (k is not None and u.shape == t_offset.shape == (12,) and c_vec.shape == c_target.shape
+            == weights.shape == (6,) and J_c.shape == (6, 12) and T_pairs.shape == (12, 12)
+            and volumes.shape == p_min.shape == p_max.shape == (24,)):
+        du, e, gE, ok = k.ic_step(
+            u, c_vec, c_target, weights, J_c, T_pairs, t_offset, volumes, p_min, p_max, float(cfg.damping),
+            float(cfg.barrier_weight), float(cfg.energy_gain), float(cfg.max_step),
+            float(cfg.boundary_fraction), float(cfg.margin),
+        )
+        if ok:
+            return IcResult(du=du, error=e, energy_grad=gE)
+    return ic_step_numpy(u, c_vec, c_target, weights, J_c, T_pairs, t_offset, volumes, p_min, p_max, cfg)
+
+
+def ic_step_numpy(
+    u: np.ndarray,
+    c_vec: np.ndarray,
+    c_target: np.ndarray,
+    weights: np.ndarray,
+    J_c: np.ndarray,
+    T_pairs: np.ndarray,
+    t_offset: np.ndarray,
+    volumes: np.ndarray,
+    p_min: np.ndarray,
+    p_max: np.ndarray,
+    cfg: IcConfig,
+) -> IcResult:
+    """:func:`ic_step` in numpy: the reference for the compiled kernel and its fallback."""
     inset = cfg.margin * (p_max - p_min)
     lo = p_min + inset
     span = (p_max - inset) - lo

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from host.controller import compiled
+
 
 @dataclass(frozen=True)
 class IkConfig:
@@ -54,6 +56,32 @@ def ik_step(
     q_neutral: np.ndarray,
     posture_weight: np.ndarray | None = None,
 ) -> IkResult:
+    k = compiled.kernels()
+    n = q.shape[0]
+    if k is not None and q.ndim == 1 and J.shape == (3, n) and x.shape == x_d.shape == (3,):
+        use_posture = posture_weight is not None and cfg.posture_gain > 0.0
+        dq, e, ok = k.ik_step(
+            q, x, J, x_d, q_min, q_max, float(cfg.gain), float(cfg.damping), float(cfg.max_step_rad),
+            float(cfg.limit_margin_rad), float(cfg.barrier_gain), float(cfg.posture_gain), q_neutral,
+            posture_weight if use_posture else q, use_posture,
+        )
+        if ok:
+            return IkResult(dq=dq, error=e)
+    return ik_step_numpy(q, x, J, x_d, q_min, q_max, cfg, q_neutral, posture_weight)
+
+
+def ik_step_numpy(
+    q: np.ndarray,
+    x: np.ndarray,
+    J: np.ndarray,
+    x_d: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    cfg: IkConfig,
+    q_neutral: np.ndarray,
+    posture_weight: np.ndarray | None = None,
+) -> IkResult:
+    """:func:`ik_step` in numpy: the reference for the compiled kernel and its fallback."""
     e = x_d - x
     # Weighted least norm: weight grows like the barrier's second derivative near a limit.
     rng = q_max - q_min

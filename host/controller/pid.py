@@ -5,6 +5,8 @@ Design choices, each for the pneumatic arm:
   error derivative would kick a pressure spike into every muscle at each trajectory waypoint;
 - integral clamped and frozen while the output saturates (conditional integration): the pressure bounds
   are hit routinely during compliance switches and a wound-up integrator would overshoot afterwards.
+The step runs compiled where numba is available (host.controller.kernels.pid_step, same arithmetic;
+``_step_numpy`` is the reference and the fallback).
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from host.controller import compiled
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,27 @@ class VectorPid:
     ) -> np.ndarray:
         """One update; ``integrate`` False holds the integral (start-up ramp: the plant is not yet
         following the controller, integrating then would only wind up)."""
+        k = compiled.kernels()
+        if k is not None and error.shape == measurement.shape == self.integral.shape == self.d_state.shape \
+                and error.ndim == 1:
+            g = self.g
+            prev = self.prev_meas
+            out, integral = k.pid_step(
+                error, measurement, float(dt), bool(integrate), float(g.kp), float(g.ki), float(g.kd),
+                float(g.out_limit), float(g.i_limit), float(g.d_cutoff_hz), self.integral, self.d_state,
+                measurement if prev is None else prev, prev is not None,
+            )
+            if g.kd:
+                self.prev_meas = measurement.copy()
+            if integrate and g.ki:
+                self.integral = integral
+            return out
+        return self._step_numpy(error, measurement, dt, integrate)
+
+    def _step_numpy(
+        self, error: np.ndarray, measurement: np.ndarray, dt: float, integrate: bool = True
+    ) -> np.ndarray:
+        """:meth:`step` in numpy: the reference for the compiled kernel and its fallback."""
         g = self.g
         lim = g.out_limit
         out = g.kp * error

@@ -25,6 +25,8 @@ No state is kept between calls (constants only), so one ArmModel may be shared b
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from host.model import linalg
@@ -52,6 +54,54 @@ _H = slice(28, 44)  # [h00, h01, h01, 0]: the second derivatives, in the [k1, kc
 _U = slice(44, 60)  # the U-joint transform (4, 4), row-major
 _ROT = slice(60, 63)  # axis 1 at q_a in the link frame
 _N_COLS = 63
+
+
+# Layout of the packed constants (one array argument: each array passed to a compiled function costs
+# its own unboxing on every call).
+_SIZES = (("S1", 192), ("S2", 192), ("V", 252), ("ax1", 18), ("ax1c", 18), ("ax1p", 18), ("L0", 24),
+          ("r0", 6), ("r1", 6), ("kappa", 6), ("BB", 24), ("K4", 24), ("msel", 42), ("mdist", 6), ("g", 3))
+OFFSETS: dict[str, int] = {}
+_o = 0
+for _name, _n in _SIZES:
+    OFFSETS[_name] = _o
+    _o += _n
+N_CONST = _o
+
+
+def pack_constants(chain: Chain, routing: Routing, B: np.ndarray, N: np.ndarray, grav: Gravity) -> np.ndarray:
+    """The morphology's constants in the layout above (B, N per U-joint (6, 4), muscle order)."""
+    c = np.zeros(N_CONST)
+    parts = {
+        "S1": chain._S1, "S2": chain._S2, "V": chain._V, "ax1": chain._ax1, "ax1c": chain._ax1_cross,
+        "ax1p": chain._ax1_par, "L0": routing.L0, "r0": routing.r0[:, 0], "r1": routing.r1[:, 0],
+        "kappa": routing.kappa[:, 0], "BB": B * B, "K4": FOUR_PI * N * N, "msel": grav.mass_sel[0::2],
+        "mdist": grav.mass_distal[0::2], "g": grav.g,
+    }
+    for name, n in _SIZES:
+        a = np.asarray(parts[name], dtype=float).reshape(-1)
+        if a.size != n:
+            raise ValueError(f"packed constant {name}: expected {n} values, got {a.size}")
+        c[OFFSETS[name]:OFFSETS[name] + n] = a
+    return c
+_ZEROS12 = np.zeros(N_AXES)  # placeholder for the unused pressure argument (never written)
+_ZEROS24 = np.zeros(24)
+_KERNELS: object = None  # host.model.kernels once loaded, False when numba is not installed
+
+
+def compiled_kernels() -> object | None:
+    """host.model.kernels (numba), imported on first use; None where numba is missing or disabled
+    (``UMARM_NO_JIT=1``), in which case the numpy pass below serves every call."""
+    global _KERNELS
+    if _KERNELS is None:
+        _KERNELS = False
+        if not os.environ.get("UMARM_NO_JIT"):
+            try:
+                from host.model import kernels
+
+                _KERNELS = kernels
+            except ImportError:
+                pass
+    return _KERNELS or None
 
 
 def _feature(ia: int, ib: int) -> int:
@@ -106,6 +156,7 @@ class FusedModel:
                 for blk in (8, 9):  # d2L/dq0 dq1 = sigma r1 kappa sin q0
                     put(blk, n, s0, skr)
         self._M = M
+        self._cst = pack_constants(chain, routing, B, N, grav)  # for the compiled pass (kernels.py)
         self._Z0 = np.zeros((4, N_AXES))
         self._Z0[0] = 1.0
         self._V = chain._V.copy()  # (7, 4, 9) per-link columns (kinematics.Chain.pose); column 3 per call
@@ -201,9 +252,40 @@ class FusedModel:
         return (-(Q @ Gt)).transpose(1, 0, 2).reshape(6, N_AXES), Gt
 
     # ------------------------------------------------------------------------------ entry points
+    def _compiled(self, q: np.ndarray, p: np.ndarray | None, u: np.ndarray | None,
+                  gravity: bool) -> tuple | None:
+        """The compiled pass's results, or None (no numba, an unexpected shape, or a failure such as a
+        singular K_q: the numpy pass then runs and raises or propagates as the model always did)."""
+        kernel = compiled_kernels()
+        if kernel is None or q.shape != (N_AXES,):
+            return None
+        if u is None:
+            if p.shape != (24,):
+                return None
+            r = kernel.model_pass(np.ascontiguousarray(q), np.ascontiguousarray(p), _ZEROS12, False,
+                                  bool(gravity), self._cst)
+        else:
+            if u.shape != (N_AXES,):
+                return None
+            r = kernel.model_pass(np.ascontiguousarray(q), _ZEROS24, np.ascontiguousarray(u), True,
+                                  bool(gravity), self._cst)
+        return r if r[0] else None
+
     def state_terms(self, q: np.ndarray, p: np.ndarray | None, u: np.ndarray | None,
                     gravity: bool) -> tuple:
         """Everything of ``ModelState`` after (q, p, gravity), in its field order; pass p or u."""
+        r = self._compiled(q, p, u, gravity)
+        if r is None:
+            return self.state_terms_numpy(q, p, u, gravity)
+        _, p_full, tip, J, K, C_q, C_x, cvec, J_c, Gt, energy, je = r[:12]
+        w, V = linalg.eigh(C_x)
+        lo, hi = w.tolist()[::2]
+        iso = lo / hi if hi > 0 else 0.0
+        return (p_full if p is None else p, tip, J, K, C_q, C_x, cvec, J_c, Gt, w, V, iso, energy, je)
+
+    def state_terms_numpy(self, q: np.ndarray, p: np.ndarray | None, u: np.ndarray | None,
+                          gravity: bool) -> tuple:
+        """:meth:`state_terms` by numpy only (the fallback; also what the tests hold the compiled pass to)."""
         Y, W, J, Kg, tau_g = self._geometry(q, gravity)
         L, G4, Ainv, T = self._muscles(Y)
         if u is None:
@@ -226,6 +308,14 @@ class FusedModel:
     def reference_terms(self, q: np.ndarray, u: np.ndarray, gravity: bool) -> tuple:
         """The controller's reference state at (q, leading u): (p (24,), tip, J, C_x, vec C_x, J_c,
         T_pairs (12, 12), t_offset (12,), volumes (24,), joint energy (12,), link frames (7, 4, 4))."""
+        r = self._compiled(q, None, u, gravity)
+        if r is None:
+            return self.reference_terms_numpy(q, u, gravity)
+        _, p, tip, J, _K, _C_q, C_x, cvec, J_c, _Gt, _e, je, T_pairs, t_off, vol, frames = r
+        return p, tip, J, C_x, cvec, J_c, T_pairs, t_off, vol, je, frames
+
+    def reference_terms_numpy(self, q: np.ndarray, u: np.ndarray, gravity: bool) -> tuple:
+        """:meth:`reference_terms` by numpy only."""
         Y, W, J, Kg, tau_g = self._geometry(q, gravity)
         L, G4, Ainv, T = self._muscles(Y)
         p_slot, t_off = self._leading_slots(u, Ainv, T, tau_g)
@@ -242,9 +332,31 @@ class FusedModel:
                 t_off.reshape(-1), vol[:, PERM].reshape(-1), (pv[:, :2] + pv[:, 2:]).reshape(-1),
                 W[:, :, 5:9])
 
+    def volumes(self, q: np.ndarray) -> np.ndarray:
+        """Muscle volumes (24,) m^3 at q (ArmModel.muscle_volumes), compiled where numba is available."""
+        kernel = compiled_kernels()
+        if kernel is not None and q.shape == (N_AXES,):
+            return kernel.volumes(np.ascontiguousarray(q, dtype=float), self._cst)
+        return self._volumes(self._muscle_lengths(q))[:, PERM].reshape(-1)
+
+    def _muscle_lengths(self, q: np.ndarray) -> np.ndarray:
+        return self._geometry(np.asarray(q, dtype=float), False)[0][:, _L]
+
     def tip_and_compliance(self, q: np.ndarray, p: np.ndarray | None,
                            gravity: bool) -> tuple[np.ndarray, np.ndarray | None]:
         """(tip (3,), C_x (3, 3) or None when p is None) at (q, p): the measured-state diagnostics."""
+        kernel = compiled_kernels()
+        if kernel is not None and q.shape == (N_AXES,):
+            if p is None:
+                return kernel.tip_position(np.ascontiguousarray(q), self._cst), None
+            r = self._compiled(q, p, None, gravity)
+            if r is not None:
+                return r[2], r[6]
+        return self.tip_and_compliance_numpy(q, p, gravity)
+
+    def tip_and_compliance_numpy(self, q: np.ndarray, p: np.ndarray | None,
+                                 gravity: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`tip_and_compliance` by numpy only."""
         Y, W, J, Kg, _ = self._geometry(q, gravity and p is not None)
         if p is None:
             return W[-1, :3, 4], None

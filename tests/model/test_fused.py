@@ -4,22 +4,40 @@ The reference below composes the physics modules one quantity at a time, as ArmM
 the pass was fused for speed (issue 16): Chain.pose, Actuation.terms, the trailing map, the stiffness
 blocks, the gravity Hessian, C_x = J K^-1 J^T and the block-sparse compliance Jacobian. The optimised
 evaluation must agree with it to 1e-9 relative (each field against its own largest entry) on random
-postures and pressures of both morphologies, with and without gravity.
+postures and pressures of both morphologies, with and without gravity, by both implementations of the
+pass: the compiled one (host/model/kernels.py, numba) and the numpy one it falls back on.
 """
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
+from host.controller import compiled as compiled_controller
 from host.controller.reference_model import evaluate_reference
-from host.model import ArmModel, actuation, compliance, mckibben
+from host.model import ArmModel, actuation, compliance, fused, mckibben
 from host.model.arm import LEADING_MUSCLES, TRAILING_MUSCLES
 from host.model.kinematics import tip_jacobian
 
 RTOL = 1e-9
 FIELDS = ("tip", "J", "K_q", "C_q", "C_x", "vec_C_x", "J_c", "G_tilde", "principal_compliance",
           "isotropy", "energy_J", "joint_energy_J", "p")
+
+
+@pytest.fixture(autouse=True, params=["compiled", "numpy"])
+def implementation(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every test below runs once per implementation of the pass (numba missing: both are numpy)."""
+    if request.param == "numpy":
+        monkeypatch.setattr(fused, "_KERNELS", False)
+        monkeypatch.setattr(compiled_controller, "_KERNELS", False)
+    return request.param
+
+
+def test_the_compiled_pass_is_in_use_where_numba_is_installed(implementation: str) -> None:
+    pytest.importorskip("numba")
+    assert (fused.compiled_kernels() is not None) is (implementation == "compiled")
 
 
 def reference_state(arm: ArmModel, q: np.ndarray, p: np.ndarray | None, u: np.ndarray | None,
@@ -123,6 +141,20 @@ def test_measured_state_diagnostics_equal_the_term_by_term_model(arm: ArmModel, 
         tip_only, none = arm.tip_and_compliance(q, None, gravity)
         close(tip_only, ref["tip"], "tip only")
         assert none is None
+
+
+def test_volumes_equal_the_muscle_volumes(arm: ArmModel) -> None:
+    for q, _p, _u in samples(arm):
+        close(arm.fused.volumes(q), arm.muscle_volumes(q), "volumes")
+
+
+def test_a_singular_stiffness_fails_as_before(baseline: ArmModel) -> None:
+    """Zero pressures without gravity leave K_q singular: the compiled pass hands over to numpy, which
+    raises numpy's LinAlgError as the model always did (after the gufunc's own RuntimeWarning)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        with pytest.raises(np.linalg.LinAlgError):
+            baseline.evaluate(np.zeros(12), np.zeros(24), gravity=False)
 
 
 def test_calls_leave_no_state_behind(baseline: ArmModel) -> None:

@@ -1,0 +1,45 @@
+"""Lazy access to the compiled controller kernels (host/controller/kernels.py).
+
+Why lazy: ``import numba`` costs 0.4-0.8 s, which commands that never step a controller (``--help``,
+the bench, the reports) should not pay. The switch is the model's (host.model.fused.compiled_kernels):
+no numba or ``UMARM_NO_JIT=1`` means the numpy bodies run everywhere, model and controller alike.
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+
+from host.model.fused import compiled_kernels
+
+_KERNELS: ModuleType | bool | None = None
+
+
+def kernels() -> ModuleType | None:
+    """host.controller.kernels once numba has loaded it, else None (use the numpy body)."""
+    global _KERNELS
+    if _KERNELS is None:
+        _KERNELS = False
+        if compiled_kernels() is not None:
+            from host.controller import kernels as k
+
+            _KERNELS = k
+    return _KERNELS or None
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel the host's cycle uses; seconds taken.
+
+    A fresh checkout has no cache: the first process that builds a Controller compiles for 10-25 s on
+    the 2-core machine. Calling this once ahead of runs that have a deadline avoids that (.ci/run does,
+    before the tests, so no real-time test pays it inside its start-up budget)."""
+    import time
+
+    from host.controller.config import ControllerConfig
+    from host.controller.core import Controller
+    from host.model.arm import load_arm
+    from host.tasks.spec import load_task
+
+    t0 = time.perf_counter()
+    Controller(load_arm("baseline"), load_task("figure8"), ControllerConfig(), 150.0)  # warms in __init__
+    return time.perf_counter() - t0
+
