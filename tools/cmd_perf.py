@@ -1,6 +1,7 @@
 """``umarm perf``: how long one control cycle's work takes on this machine (printed, never asserted).
 
-umarm perf --json            # controller_step_us_p50 / _p99 (goal p99 <= 1000 us), model_eval_us_median
+umarm perf --json            # controller_step_us_p50 / _p99 (goal p99 <= 300 us), model_eval_us_median
+                             # (goal <= 60 us), host_cycle_us_p50 / _p99 (read-to-send, goal p99 <= 1 ms)
 """
 
 from __future__ import annotations
