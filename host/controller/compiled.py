@@ -26,20 +26,18 @@ def kernels() -> ModuleType | None:
     return _KERNELS or None
 
 
-def warm_up() -> float:
-    """Compile (or load from numba's cache) every kernel the host's cycle uses; seconds taken.
+def warm_up() -> bool:
+    """Compile (or load from numba's cache) every kernel the host's cycle uses; whether they are compiled.
 
     A fresh checkout has no cache: the first process that builds a Controller compiles for 10-25 s on
     the 2-core machine. Calling this once ahead of runs that have a deadline avoids that (.ci/run does,
-    before the tests, so no real-time test pays it inside its start-up budget)."""
-    import time
-
+    before the tests, so no real-time test pays it inside its start-up budget). No clock is read here
+    (host/ has one clock, tests/host/test_one_clock.py)."""
     from host.controller.config import ControllerConfig
     from host.controller.core import Controller
     from host.model.arm import load_arm
     from host.tasks.spec import load_task
 
-    t0 = time.perf_counter()
     Controller(load_arm("baseline"), load_task("figure8"), ControllerConfig(), 150.0)  # warms in __init__
-    return time.perf_counter() - t0
+    return kernels() is not None
 
