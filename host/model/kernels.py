@@ -24,10 +24,20 @@ _S1, _S2, _V = OFFSETS["S1"], OFFSETS["S2"], OFFSETS["V"]
 _AX1, _AX1C, _AX1P = OFFSETS["ax1"], OFFSETS["ax1c"], OFFSETS["ax1p"]
 _L0, _R0, _R1, _KAP = OFFSETS["L0"], OFFSETS["r0"], OFFSETS["r1"], OFFSETS["kappa"]
 _BB, _K4, _MSEL, _MDIST, _G = OFFSETS["BB"], OFFSETS["K4"], OFFSETS["msel"], OFFSETS["mdist"], OFFSETS["g"]
-# Global arrays are frozen into the machine code (global tuples indexed at run time are rebuilt per call).
-_SIGMA = np.array([1.0, -1.0, 1.0, -1.0])
-_VROW = np.array([0, 1, 2, 1, 2, 2])  # vec(C) = [C00, C11, C22, C10, C20, C21] (compliance.VEC_ROWS/COLS)
-_VCOL = np.array([0, 1, 2, 0, 0, 1])
+# Index tables as code rather than global tuples (sigma = +1 for the leading slots m = 0, 2, -1 for the
+# trailing ones; vec(C)'s entry order below).
+
+
+@njit(cache=True, error_model="numpy")
+def _vec_index(e):  # pragma: no cover - compiled
+    """(row, col) of entry e of vec(C) = [C00, C11, C22, C10, C20, C21] (compliance.VEC_ROWS / VEC_COLS)."""
+    if e < 3:
+        return e, e
+    if e == 3:
+        return 1, 0
+    if e == 4:
+        return 2, 0
+    return 2, 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -136,7 +146,7 @@ def volumes(q, cst):  # pragma: no cover - compiled
         q1 = q[2 * j + 1]
         cc = 1.0 - cst[_KAP + j] * (1.0 - np.cos(q0))
         for m in range(4):
-            sig = _SIGMA[m]
+            sig = 1.0 if m % 2 == 0 else -1.0
             L = L0[j, m] - sig * cst[_R0 + j] * q0 if m < 2 else L0[j, m] - sig * cst[_R1 + j] * cc * q1
             vol[4 * j + m] = (BB[j, m] - L * L) * L / K4[j, m]
     return vol
@@ -234,7 +244,7 @@ def model_pass(q, p_in, u, leading, gravity, cst):  # pragma: no cover - compile
         r1 = cst[_R1 + j]
         cc = 1.0 - kap * (1.0 - c0)
         for m in range(4):
-            sig = _SIGMA[m]
+            sig = 1.0 if m % 2 == 0 else -1.0
             if m < 2:
                 L = L0[j, m] - sig * r0 * q0
                 dl0 = -sig * r0
@@ -323,9 +333,8 @@ def model_pass(q, p_in, u, leading, gravity, cst):  # pragma: no cover - compile
     cvec = np.empty(6)
     J_c = np.empty((6, 12))
     for e in range(6):
-        cvec[e] = C_x[_VROW[e], _VCOL[e]]
-        rx = _VROW[e]
-        ry = _VCOL[e]
+        rx, ry = _vec_index(e)
+        cvec[e] = C_x[rx, ry]
         for j in range(6):
             px0 = JC[rx, 2 * j]
             px1 = JC[rx, 2 * j + 1]
