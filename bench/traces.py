@@ -158,13 +158,17 @@ def clock_offset(host_rx: Sequence[TraceFrame], bench_tx: Sequence[TraceFrame]) 
 
 
 # -- accounting ------------------------------------------------------------------------------------
-def counter_gaps(frames: Iterable[TraceFrame]) -> tuple[int, int]:
-    """(gap events, frames missing) in the alive counters of the given frames, per frame ID in order.
+def counter_gaps(frames: Iterable[TraceFrame], proto: Protocol | None = None) -> tuple[int, int, int]:
+    """(skips, frames missing, frames missing before an accepted frame) in the alive counters of the
+    given frames, per frame ID in order.
 
-    A missing run shorter than 16 frames shows as one gap of that many counts; the host's receiver
-    rejects the first frame after each gap as ``counter_skip``, so gap events = host counter skips."""
+    A missing run shorter than 16 frames shows as one gap of that many counts. A gap within the
+    message's DBC MaxDeltaCounter is accepted by the host's receiver (OK_SOME_LOST: the missing frames
+    counted as lost); a longer one makes it reject the frame after it (``counter_skip``). So skips =
+    the host's counter skips, and the third figure = the frames the host counted lost."""
+    proto = proto or load_protocol()
     last: dict[int, int] = {}
-    events = missing = 0
+    skips = missing = accepted_gap = 0
     for f in frames:
         if f.signals is None or "alive" not in f.signals:
             continue
@@ -174,9 +178,12 @@ def counter_gaps(frames: Iterable[TraceFrame]) -> tuple[int, int]:
         if prev is not None:
             delta = alive_delta(prev, alive)
             if delta > 1:
-                events += 1
                 missing += delta - 1
-    return events, missing
+                if delta <= proto.max_delta_counter(f.frame_id):
+                    accepted_gap += delta - 1
+                else:
+                    skips += 1
+    return skips, missing, accepted_gap
 
 
 def missing_status_runs(frames: Sequence[TraceFrame]) -> dict[int, int]:

@@ -288,10 +288,20 @@ class Protocol:
         """The 5 HOST_TARGETS frames for 24 gauge pressures in kPa (see TargetsSender.encode)."""
         return tx.encode(pressures_kpa, timestamp)
 
-    def receiver(self, accept: Iterable[str | int] | None = None, max_delta: int = 1) -> Receiver:
+    def receiver(self, accept: Iterable[str | int] | None = None, max_delta: int | None = None) -> Receiver:
         """A checking receiver (see dbc.receiver); ``accept`` = names or IDs (a node's acceptance
-        filter), None = every frame; ``max_delta`` = largest alive step still taken as fresh."""
+        filter), None = every frame; ``max_delta`` = largest alive step still taken as fresh, for every
+        message (None: each message's ``E2EMaxDeltaCounter`` from the DBC, what host and nodes use)."""
         return Receiver(self, accept=accept, max_delta=max_delta)
+
+    def max_delta_counter(self, name_or_id: str | int) -> int:
+        """The DBC's E2E MaxDeltaCounter of a message (attribute ``E2EMaxDeltaCounter``, default 1)."""
+        msg = self.message(name_or_id)
+        attrs = msg.dbc.attributes if msg.dbc is not None else {}
+        if "E2EMaxDeltaCounter" in attrs:
+            return int(attrs["E2EMaxDeltaCounter"].value)
+        default = self.db.dbc.attribute_definitions.get("E2EMaxDeltaCounter") if self.db.dbc else None
+        return int(default.default_value) if default is not None and default.default_value is not None else 1
 
     def min_interval_s(self, name: str) -> float | None:
         """Minimum spacing (s) an event message's sender must keep (GenMsgDelayTime); None if periodic.

@@ -16,8 +16,11 @@ the number of rejected frames):
     the alive counter policy, per message (frame ID):
 
     - the first CRC-valid frame after start (or after :meth:`Receiver.forget`) sets the reference;
-    - delta = (alive - reference) mod 16; 1..max_delta is fresh (``max_delta`` = 1 by default: any
-      skip is an error, as the issue asks); 0 is a repeat; anything else is a skip;
+    - delta = (alive - reference) mod 16; 1 is fresh (AUTOSAR E2E ``OK``); 2..max_delta is fresh after
+      delta - 1 lost frames (``OK_SOME_LOST``: accepted, counted in :attr:`Receiver.frames_lost` and
+      :attr:`Receiver.some_lost`); 0 is a repeat (``REPEATED``); anything else is a skip
+      (``WRONG_SEQUENCE``). ``max_delta`` is each message's ``E2EMaxDeltaCounter`` from the DBC
+      (3 for the cyclic messages, 14 for the event ones) unless the caller fixes one for all;
     - a repeat is dropped and leaves the reference unchanged;
     - a skip is dropped *and resynchronises* the reference to the received counter, so one lost frame
       costs exactly one extra dropped frame instead of blocking the stream until the counter wraps;
@@ -26,7 +29,8 @@ the number of rejected frames):
     - a node's boot-up heartbeat (``NODE_HEARTBEAT_nn`` with state BOOT and alive counter 0, sent
       once at power-on as CANopen does) is the first frame of a node whose RAM, and with it every
       alive counter it keeps, just restarted: it is accepted and resets the references of all of that
-      node's messages, instead of counting as a skip (counted under :attr:`Receiver.restarts`).
+      node's messages, whatever its step from the old reference (neither a skip nor a gap; counted
+      under :attr:`Receiver.restarts`).
 ``out_of_range``
     a decoded value outside the signal's [min, max] or, for enumerations, not in its value table.
 
@@ -185,12 +189,18 @@ class Receiver:
     """Checks and decodes received frames for one consumer (the host, or one node), counting drops."""
 
     def __init__(
-        self, proto: Protocol, accept: Iterable[str | int] | None = None, max_delta: int = 1
+        self, proto: Protocol, accept: Iterable[str | int] | None = None, max_delta: int | None = None
     ) -> None:
-        if not 1 <= max_delta <= 14:
+        if max_delta is not None and not 1 <= max_delta <= 14:
             raise ValueError(f"max_delta must be 1..14, got {max_delta}")
         self.proto = proto
-        self.max_delta = max_delta
+        self.max_delta = max_delta  # None: per message, from the DBC
+        self._max_delta: dict[int, int] = {
+            m.frame_id: max_delta if max_delta is not None else proto.max_delta_counter(m.frame_id)
+            for m in proto.messages}
+        self.some_lost = 0  # frames accepted after a counter gap within max_delta (OK_SOME_LOST)
+        self.frames_lost = 0  # the frames those gaps stand for (delta - 1 each)
+        self._lost_by_message: dict[str, int] = {}
         self._check = proto.frame_checker.check
         self._bootup = proto.frame_checker.bootup_siblings
         self.restarts = 0  # boot-up heartbeats that reset a node's counter references
@@ -221,6 +231,11 @@ class Receiver:
         for (_name, reason), n in self._rejected.items():
             out[reason] += n
         return out
+
+    @property
+    def lost_by_message(self) -> dict[str, int]:
+        """Message name -> frames lost before an accepted one (OK_SOME_LOST gaps, delta - 1 each)."""
+        return dict(self._lost_by_message)
 
     def rejected_by_message(self, name: str) -> dict[str, int]:
         return {reason: n for (msg, reason), n in self._rejected.items() if msg == name}
@@ -265,9 +280,13 @@ class Receiver:
         alive = chk.alive
         last = self._last.get(fid)
         self._last[fid] = alive
+        gap = 0
         if last is not None:
             delta = (alive - last) % e2e.ALIVE_MODULO
-            if (delta == 0 or delta > self.max_delta) and self._is_bootup(fid, chk):
+            max_delta = self._max_delta.get(fid, 1)
+            # the boot-up heartbeat restarts the node's references whatever its step: a restarted
+            # counter that happens to land 1..max_delta ahead is no gap, and its siblings restart too
+            if self._is_bootup(fid, chk):
                 for sibling in self._bootup[fid]:
                     self._last.pop(sibling, None)
                 self._last[fid] = alive
@@ -275,11 +294,17 @@ class Receiver:
             elif delta == 0:
                 self._reject(chk.name, "counter_repeat")
                 return None
-            elif delta > self.max_delta:
+            elif delta > max_delta:
                 self._reject(chk.name, "counter_skip")
                 return None
+            else:
+                gap = delta - 1
         if not chk.in_range:
             self._reject(chk.name, "out_of_range")
             return None
+        if gap:
+            self.some_lost += 1
+            self.frames_lost += gap
+            self._lost_by_message[chk.name] = self._lost_by_message.get(chk.name, 0) + gap
         self.accepted += 1
         return chk.frame

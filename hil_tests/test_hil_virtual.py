@@ -213,23 +213,26 @@ def test_babbling_node_is_a_bus_fault_found_in_three_cycles(cases: CaseRunner) -
 
 @pytest.mark.parametrize("name", ["random_loss", "burst_loss"])
 def test_frame_loss_is_counted_and_the_verdict_follows(cases: CaseRunner, name: str) -> None:
-    """Every lost frame is counted by the fault and, as a counter gap, by the host; the verdict (stop or
-    carry on) follows from the cycles each node missed."""
+    """Every lost frame is counted by the fault and, as a counter gap, by the host: a gap within the
+    DBC's MaxDeltaCounter as frames lost before an accepted one (E2E OK_SOME_LOST), a longer one as a
+    counter skip; the verdict (stop or carry on) follows from the cycles each node missed."""
     case = cases(name)
     lost_node = count(case, "lost NODE_")
     node_rx = [f for f in case.frames if f.rx and f.kind.startswith("NODE_")]
-    gaps, missing = counter_gaps(node_rx)
+    skips, missing, accepted_gap = counter_gaps(node_rx)
     delivered_nodes = [tx for tx in case.transmissions if tx.source.startswith("node:")]
     assert len(delivered_nodes) >= len(node_rx)
-    assert case.summary["can"]["rejected"]["counter_skip"] == gaps  # one rejection per gap it saw
+    assert case.summary["can"]["rejected"]["counter_skip"] == skips  # one rejection per long gap
+    assert case.summary["node_faults"]["frames_lost_total"] == accepted_gap  # the short gaps, counted
     assert missing <= lost_node, (missing, lost_node)  # every gap is a counted loss (the rest: after stop)
     runs = check_verdict(case)
     worst = max(runs.values())
     print(
-        f"{name}: {lost_node} node frames lost, {gaps} gaps seen by the host; worst node missed {worst} "
-        f"cycles -> exit {case.figures['exit_code']}"
+        f"{name}: {lost_node} node frames lost, {missing} missing in the host's counters ({accepted_gap} "
+        f"before an accepted frame, {skips} skips); worst node missed {worst} cycles -> exit "
+        f"{case.figures['exit_code']}"
     )
-    assert lost_node > 0
+    assert lost_node > 0 and accepted_gap > 0
 
 
 def test_corrupted_status_is_counted_exactly(cases: CaseRunner) -> None:

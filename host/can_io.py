@@ -133,6 +133,7 @@ class TxRx:
         self._last_estop = -1e9
         self._rejected_seen: dict[tuple[str, str], int] = {}
         self._rejected_total = 0
+        self._frames_lost = 0  # rx.frames_lost already handed to the supervisor
         self.frames_rx = 0
         self.frames_tx = 0
         self.send_errors = 0
@@ -192,6 +193,10 @@ class TxRx:
             self._attribute_rejections()
         if frame is None:
             return
+        if rx.frames_lost != self._frames_lost:  # accepted after a counter gap (E2E OK_SOME_LOST)
+            gap, self._frames_lost = rx.frames_lost - self._frames_lost, rx.frames_lost
+            if frame.node is not None:
+                self.sup.on_frames_lost(frame.node, gap)
         kind, nn, s, sup = frame.kind, frame.node, frame.signals, self.sup
         if kind == "NODE_STATUS":
             sup.on_status(

@@ -76,6 +76,9 @@ class NodeSupervisor:
         self.e2e_errors = np.zeros(n, np.int64)  # CRC failures
         self.counter_errors = np.zeros(n, np.int64)  # alive-counter gaps/repeats
         self.emcy_frames = np.zeros(n, np.int64)
+        # frames a counter gap showed lost before an accepted one (E2E OK_SOME_LOST): a bad bus, counted,
+        # not an error (the frame that arrived is good; silence is the liveness rule's business)
+        self.frames_lost = np.zeros(n, np.int64)
         # (node, name) -> count: EMCYs by error code, and faults by flag (each time a flag is seen to
         # go up, from a heartbeat or an EMCY) -- what the result line and summary.json report
         self.emcy_counts: dict[tuple[int, str], int] = {}
@@ -135,6 +138,15 @@ class NodeSupervisor:
             self._event(nn, "fault", f"set: {', '.join(raised)}")
         if cleared:
             self._event(nn, "cleared", f"fault cleared: {', '.join(cleared)}")
+
+    def on_frames_lost(self, nn: int, n: int) -> None:
+        """``n`` frames of node ``nn`` lost on the bus before the one just accepted (a counter gap)."""
+        k = nn - 1
+        before = int(self.frames_lost[k])
+        self.frames_lost[k] += n
+        if before == 0 or before // 100 != int(self.frames_lost[k]) // 100:  # the first, then every 100th
+            self._event(nn, "e2e", f"{n} frame(s) lost before this one, accepted (OK_SOME_LOST; "
+                                   f"{int(self.frames_lost[k])} lost so far)")
 
     def on_e2e_error(self, nn: int, kind: str) -> None:
         """kind: 'crc' (frame discarded) or 'counter' (alive counter skipped or repeated)."""
@@ -239,6 +251,7 @@ class NodeSupervisor:
                 "heartbeats": int(self.heartbeats[k]),
                 "crc_errors": int(self.e2e_errors[k]),
                 "counter_errors": int(self.counter_errors[k]),
+                "frames_lost": int(self.frames_lost[k]),
                 "emcy": int(self.emcy_frames[k]),
                 "fault_flags": int(self.fault_flags[k]),
                 "faults": fault_names(int(self.fault_flags[k])),
@@ -281,6 +294,10 @@ def node_fault_report(sup: NodeSupervisor) -> dict[str, object]:
     if e2e:
         degraded.append(f"E2E errors from {_nodes_text(e2e)} ({int(sup.e2e_errors.sum())} CRC, "
                         f"{int(sup.counter_errors.sum())} counter)")
+    gaps = [int(k) + 1 for k in np.flatnonzero(sup.frames_lost)]
+    if gaps:
+        degraded.append(f"{int(sup.frames_lost.sum())} frames lost on the bus from {_nodes_text(gaps)} "
+                        "(counter gaps, the next frame accepted)")
     return {
         "emcy_total": int(sup.emcy_frames.sum()),
         "emcy_by_kind": emcy_kinds,
@@ -291,6 +308,7 @@ def node_fault_report(sup: NodeSupervisor) -> dict[str, object]:
         "lost_total": int(sup.lost_events.sum()),
         "crc_errors_total": int(sup.e2e_errors.sum()),
         "counter_errors_total": int(sup.counter_errors.sum()),
+        "frames_lost_total": int(sup.frames_lost.sum()),
         "degraded": degraded,
     }
 

@@ -47,6 +47,12 @@ class HeartbeatParams:
 
 
 @dataclass(frozen=True)
+class SyncParams:
+    # HOST_SYNC this many of its periods overdue: the node sends its status anyway, once (0 = never)
+    status_fallback_after_periods: float = 1.5
+
+
+@dataclass(frozen=True)
 class WatchdogParams:
     hold_after_s: float = 0.05
     safe_after_s: float = 0.5
@@ -118,6 +124,7 @@ class NodeConfig:
     clock: ClockParams
     boot: BootParams
     heartbeat: HeartbeatParams
+    sync: SyncParams
     watchdog: WatchdogParams
     limits: LimitParams
     faults: FaultParams
@@ -202,6 +209,7 @@ _SECTIONS: dict[str, type] = {
     "clock": ClockParams,
     "boot": BootParams,
     "heartbeat": HeartbeatParams,
+    "sync": SyncParams,
     "watchdog": WatchdogParams,
     "limits": LimitParams,
     "faults": FaultParams,
@@ -215,11 +223,15 @@ def load_config(path: str | Path | None = None) -> NodeConfig:
     """Load and validate a node parameter file (the packaged ``node_params.toml`` by default)."""
     p = Path(path) if path is not None else DEFAULT_PATH
     try:
-        raw = tomllib.loads(p.read_text())
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{p}: node parameter file not found") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (OSError, UnicodeDecodeError) as exc:  # a directory, no permission, not UTF-8
+        raise ConfigError(f"{p}: cannot read the node parameter file: {exc}") from None
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    except RecursionError:  # tomllib recurses once per nesting level
+        raise ConfigError(f"{p}: not valid TOML (nested too deeply to parse)") from None
     return _from_raw(raw, str(p))
 
 
@@ -242,6 +254,8 @@ def _coerce(src: str, where: str, name: str, value: Any, default: Any) -> Any:
     if isinstance(default, float):
         if not isinstance(value, int | float):
             raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a number")
+        if (abs(value) > 1e308) if isinstance(value, int) else not math.isfinite(value):  # nan, inf, 1e400
+            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a finite number")
         return float(value)
     if isinstance(default, int):
         if not isinstance(value, int):
@@ -318,6 +332,9 @@ def _validate(cfg: NodeConfig) -> None:
                       ("faults", "e2e_clear_after_s")):
         val = getattr(getattr(cfg, sec), name)
         r(s, val > 0, sec, name, val, "> 0 s")
+    fb = cfg.sync.status_fallback_after_periods
+    r(s, fb == 0 or 1.0 < fb < 2.0, "sync", "status_fallback_after_periods", fb,
+      "0 (off) or between 1 and 2 SYNC periods (after the SYNC that is due, before the next)")
     w = cfg.watchdog
     r(s, w.safe_after_s > w.hold_after_s, "watchdog", "safe_after_s", w.safe_after_s,
       f"> hold_after_s ({w.hold_after_s})")

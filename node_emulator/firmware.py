@@ -88,7 +88,9 @@ class NodeFirmware:
         self._status_max_kpa = float(pressure.maximum) if pressure.maximum is not None else 511.5
         # the EMCY inhibit time the bus budget assumes (the DBC's GenMsgDelayTime); 0 if it gives none
         self.emcy_inhibit_s = proto.min_interval_s(emcy_name(nn)) or 0.0
-        self.sent: dict[str, int] = {"status": 0, "heartbeat": 0, "emcy": 0}
+        self.sent: dict[str, int] = {"status": 0, "heartbeat": 0, "emcy": 0, "status_fallback": 0}
+        # a SYNC this long overdue and the status goes out anyway, once ([sync] in node_params.toml)
+        self._sync_fallback_s = cfg.sync.status_fallback_after_periods * (proto.period_s(SYNC) or 0.0)
         # (local time, from, to, why), the most recent transitions: what a debugger looks at first.
         self.transitions: deque[tuple[float, NodeState, NodeState, str]] = deque(maxlen=256)
         self._power_on(hw.clocks.local_time_of(self.i, 0.0), 0.0)
@@ -128,6 +130,7 @@ class NodeFirmware:
         self._local = local
         self._watchdog_hold_local = NEVER
         self._watchdog_safe_local = NEVER  # the valve: closed by hw.reset_node above
+        self._sync_fallback_local = NEVER  # armed by each SYNC
         self._heartbeat(local, t)
 
     @property
@@ -135,6 +138,8 @@ class NodeFirmware:
         """Local time of this node's next timer (boot end, heartbeat, watchdog, e2e flag clear)."""
         # Plain comparisons instead of min(): the bank reads this after every frame of every node.
         nxt = self.next_heartbeat_local
+        if self._sync_fallback_local < nxt:
+            nxt = self._sync_fallback_local
         if self.e2e_clear_local < nxt:
             nxt = self.e2e_clear_local
         if self._emcy_pending and self._emcy_allowed_local < nxt:
@@ -170,6 +175,11 @@ class NodeFirmware:
             self.flags &= ~E2E_ERRORS
         if local >= self.next_heartbeat_local:
             self._heartbeat(local, t)
+        if local >= self._sync_fallback_local:  # the SYNC that was due did not come: answer it anyway
+            self._sync_fallback_local = NEVER
+            if self.state != BOOT:
+                self._status(t)
+                self.sent["status_fallback"] += 1
         if self._emcy_pending and local >= self._emcy_allowed_local:
             self._emcy(self._emcy_pending.popleft(), t)
 
@@ -205,6 +215,8 @@ class NodeFirmware:
         kind = frame.kind
         if kind == "HOST_SYNC":
             self._status(t)
+            if self._sync_fallback_s > 0:
+                self._sync_fallback_local = local + self._sync_fallback_s
         elif kind == "HOST_TARGETS":
             self._on_target(float(frame.signals[self.target_signal]), local, t)
         elif kind == "HOST_NMT":

@@ -22,6 +22,14 @@ TARGETS_PER_FRAME = 5
 CONTROL_RATE_HZ = 150.0
 CONTROL_PERIOD_MS = round(1000.0 / CONTROL_RATE_HZ, 3)
 BITRATE = 1_000_000
+# E2E MaxDeltaCounter (AUTOSAR E2E Profile 1/11): the largest alive-counter step a receiver still takes
+# as fresh, the frames in between counted as lost (OK_SOME_LOST). Cyclic messages: two lost in a row
+# and the third still accepted -- three missing is the 3-cycle liveness rule's to judge, not a reason
+# to throw away the frame that did arrive. Event messages (e-stop, NMT, EMCY): any forward step, so a
+# lost e-stop never makes the receiver refuse the next one; only a repeat (step 0) or a step back
+# (15) is refused.
+CYCLIC_MAX_DELTA = 3
+EVENT_MAX_DELTA = 14
 
 VALVES = [f"VALVE_{nn:02d}" for nn in range(1, N_NODES + 1)]
 
@@ -84,6 +92,10 @@ class Msg:
     min_interval_ms: int = 0  # event-driven: minimum inter-arrival time (GenMsgDelayTime)
     control_cycle: bool = False  # period follows the control rate
     e2e: list[Sig] = field(default_factory=list)
+
+    @property
+    def e2e_max_delta(self) -> int:
+        return CYCLIC_MAX_DELTA if self.cycle_ms > 0 else EVENT_MAX_DELTA
 
 
 def e2e_signals() -> list[Sig]:
@@ -202,6 +214,7 @@ def render() -> str:
         'BA_DEF_ BO_  "GenMsgCycleTime" FLOAT 0 65535;',
         'BA_DEF_ BO_  "GenMsgDelayTime" INT 0 65535;',
         'BA_DEF_ BO_  "UmarmControlCycle" INT 0 1;',
+        'BA_DEF_ BO_  "E2EMaxDeltaCounter" INT 1 14;',
         'BA_DEF_DEF_  "BusType" "CAN";',
         f'BA_DEF_DEF_  "Baudrate" {BITRATE};',
         f'BA_DEF_DEF_  "UmarmControlRateHz" {_num(CONTROL_RATE_HZ)};',
@@ -210,6 +223,7 @@ def render() -> str:
         'BA_DEF_DEF_  "GenMsgCycleTime" 0;',
         'BA_DEF_DEF_  "GenMsgDelayTime" 0;',
         'BA_DEF_DEF_  "UmarmControlCycle" 0;',
+        'BA_DEF_DEF_  "E2EMaxDeltaCounter" 1;',
         'BA_ "BusType" "CAN";',
         f'BA_ "Baudrate" {BITRATE};',
         f'BA_ "UmarmControlRateHz" {_num(CONTROL_RATE_HZ)};',
@@ -225,6 +239,7 @@ def render() -> str:
             lines.append(f'BA_ "GenMsgDelayTime" BO_ {m.frame_id} {m.min_interval_ms};')
         if m.control_cycle:
             lines.append(f'BA_ "UmarmControlCycle" BO_ {m.frame_id} 1;')
+        lines.append(f'BA_ "E2EMaxDeltaCounter" BO_ {m.frame_id} {m.e2e_max_delta};')
     for m in msgs:
         for s in m.signals:
             if s.choices:

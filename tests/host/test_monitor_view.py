@@ -199,7 +199,8 @@ def test_boot_up_heartbeat_resets_the_nodes_counters() -> None:
         mon.on_message(host.sync(t), t)
         mon.on_message(node.status(), t)
         t += SYNC_P
-    node.status()  # lost on the bus: the next one is a counter skip
+    for _ in range(3):  # three lost on the bus (beyond the DBC's MaxDeltaCounter): the next is a skip
+        node.status()
     mon.on_message(node.status(), t)
     bad = node.status()
     corrupt = bytearray(bad.data)
@@ -287,7 +288,8 @@ def test_table_has_header_rows_rejections_and_legend() -> None:
     mon = MonitorState(PROTO, 0.0)
     node = Node(2)
     mon.on_message(node.heartbeat(), 0.0)
-    node.heartbeat()  # lost
+    for _ in range(3):
+        node.heartbeat()  # lost, three in a row: beyond the DBC's MaxDeltaCounter 3
     mon.on_message(node.heartbeat(), HB_P)  # counter skip
     text = format_table(mon.snapshot(HB_P), "unix:/tmp/b")
     lines = text.splitlines()

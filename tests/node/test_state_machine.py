@@ -151,11 +151,25 @@ def test_heartbeat_at_10_hz_with_state(operational):
     assert {f.signals["state"] for f in beats} == {S.OPERATIONAL}
 
 
-def test_status_after_every_sync_only(operational):
+def test_status_after_every_sync_and_once_for_a_sync_that_did_not_come(operational, cfg):
+    """Each SYNC gets one status from every node; when the next SYNC is [sync]
+    status_fallback_after_periods (1.5) periods overdue, every node sends its status once anyway (a SYNC
+    lost on the bus must not cost every node a cycle of the host's liveness rule), then nothing until
+    a SYNC comes again."""
     h = operational
     h.received.clear()
+    t_sync = h.bank.time
+    h.sync()
+    h.collect()
+    assert len(h.frames("NODE_STATUS")) == 24  # the answer to the SYNC
+    h.received.clear()
     h.run(0.2, targets=100.0, sync=False)
-    assert h.frames("NODE_STATUS") == []
+    late = h.frames("NODE_STATUS")
+    assert len(late) == 24 and {f.node for f in late} == set(range(1, 25))  # once per node, not more
+    due = cfg.sync.status_fallback_after_periods / 150.0
+    assert all(abs((f.timestamp - t_sync) - due) < 2e-3 for f in late)  # node clocks tick at 1 kHz
+    assert all(h.bank.node(nn).sent["status_fallback"] == 1 for nn in (1, 12, 24))
+    h.received.clear()
     for _ in range(3):
         h.sync()
     h.collect()

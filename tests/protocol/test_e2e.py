@@ -56,8 +56,9 @@ def test_each_reason_is_counted(proto) -> None:
     good = tx.encode(STATUS)
     assert rx.receive(good) is not None
     assert rx.receive(good) is None  # repeat
-    tx.encode(STATUS)  # lost on the bus
-    assert rx.receive(tx.encode(STATUS)) is None  # skip
+    for _ in range(3):
+        tx.encode(STATUS)  # three lost on the bus: beyond the DBC's MaxDeltaCounter 3
+    assert rx.receive(tx.encode(STATUS)) is None  # skip (WRONG_SEQUENCE)
     assert rx.receive(tx.encode(STATUS)) is not None  # resynchronised
     short = tx.encode(STATUS)
     assert rx.receive(can.Message(arbitration_id=short.arbitration_id, is_extended_id=False,
@@ -67,7 +68,7 @@ def test_each_reason_is_counted(proto) -> None:
     assert rx.receive(can.Message(arbitration_id=0x185, is_extended_id=False, is_remote_frame=True,
                                   dlc=4)) is None
     assert rx.receive(can.Message(is_error_frame=True)) is None
-    assert rx.receive(_raw(proto, "NODE_STATUS_05", {"alive": 4, "valve_cmd": -32})) is None
+    assert rx.receive(_raw(proto, "NODE_STATUS_05", {"alive": 6, "valve_cmd": -32})) is None
     assert rx.rejected_by_reason() == {
         "frame_type": 3, "unknown_id": 1, "dlc": 1, "crc": 0, "counter_repeat": 1, "counter_skip": 1,
         "out_of_range": 1,
@@ -99,9 +100,38 @@ def test_in_range_edges_pass(proto) -> None:
     assert rx.receive(_raw(proto, "HOST_NMT", {"command": 4, "node_id": 24})) is not None
 
 
+def test_gaps_within_the_dbcs_max_delta_are_accepted_and_counted(proto) -> None:
+    """AUTOSAR E2E OK_SOME_LOST: a cyclic message may lose up to MaxDeltaCounter - 1 = 2 frames in a row
+    (the DBC's E2EMaxDeltaCounter 3) and the next is accepted, the gap counted as lost frames, not as an
+    error; an event message (HOST_ESTOP, 14) accepts any forward step, so a lost e-stop never gets the
+    next one refused; a repeat is refused for both."""
+    assert proto.max_delta_counter("NODE_STATUS_01") == proto.max_delta_counter("HOST_SYNC") == 3
+    assert proto.max_delta_counter("NODE_HEARTBEAT_24") == 3
+    assert proto.max_delta_counter("HOST_ESTOP") == proto.max_delta_counter("NODE_EMCY_07") == 14
+    rx = proto.receiver()
+    tx = proto.sender("NODE_STATUS_02")
+    assert rx.receive(tx.encode(STATUS)) is not None
+    tx.encode(STATUS)  # one lost
+    assert rx.receive(tx.encode(STATUS)) is not None
+    tx.encode(STATUS)
+    tx.encode(STATUS)  # two lost
+    assert rx.receive(tx.encode(STATUS)) is not None
+    assert (rx.some_lost, rx.frames_lost, rx.lost_by_message) == (2, 3, {"NODE_STATUS_02": 3})
+    assert rx.rejected_total == 0
+    estop = proto.sender("HOST_ESTOP")
+    assert rx.receive(estop.encode({"reason": 4})) is not None
+    lost = [estop.encode({"reason": 4}) for _ in range(12)]  # twelve e-stops lost
+    latest = estop.encode({"reason": 4})
+    assert rx.receive(latest) is not None
+    assert rx.receive(latest) is None  # a repeat: refused
+    assert rx.receive(lost[-1]) is None  # the one before it, arriving late: a step back, refused
+    assert rx.frames_lost == 3 + 12
+    assert rx.rejected_by_reason()["counter_repeat"] == rx.rejected_by_reason()["counter_skip"] == 1
+
+
 def test_counter_wraps_and_max_delta(proto) -> None:
     tx = proto.sender("HOST_SYNC", alive=14)
-    rx = proto.receiver()
+    rx = proto.receiver(max_delta=1)
     for c in range(20):  # 14, 15, 0, 1, ... all fresh
         assert rx.receive(tx.encode({"cycle": c, "host_time_us": c})) is not None
     lenient = proto.receiver(max_delta=3)
@@ -140,7 +170,7 @@ def test_forget_accepts_a_restarted_sender(proto) -> None:
 def test_boot_up_heartbeat_resynchronises_a_rebooted_node(proto) -> None:
     """A rebooted node's counters all restart at 0; its boot-up heartbeat (state BOOT, alive 0) is
     accepted and resets the references of every message of that node -- not of any other node."""
-    rx = proto.receiver()
+    rx = proto.receiver(max_delta=1)
     hb, st3, other = (proto.sender(n) for n in ("NODE_HEARTBEAT_03", "NODE_STATUS_03", "NODE_STATUS_04"))
     for _ in range(5):
         assert rx.receive(hb.encode({"state": 2, "fault_flags": 0})) is not None
@@ -219,3 +249,19 @@ def test_counter_policy_matches_its_specification(proto, counters: list[int], ma
         last = c
     reasons = rx.rejected_by_reason()
     assert (rx.accepted, reasons["counter_repeat"], reasons["counter_skip"]) == tuple(expected.values())
+
+
+@pytest.mark.parametrize("old_heartbeats", [14, 15, 16])  # the boot-up's alive 0 lands 3, 2, 1 ahead
+def test_a_boot_up_heartbeat_within_max_delta_still_restarts_the_node(proto, old_heartbeats: int) -> None:
+    """A boot-up heartbeat whose alive 0 happens to be a step the DBC's MaxDeltaCounter accepts is still
+    a restart, not a gap: the node's status counter restarts at 0 too and must not read as a skip."""
+    rx = proto.receiver()
+    hb, st = proto.sender("NODE_HEARTBEAT_14"), proto.sender("NODE_STATUS_14")
+    for _ in range(old_heartbeats):
+        assert rx.receive(hb.encode({"state": 2, "fault_flags": 0})) is not None
+    for _ in range(7):
+        assert rx.receive(st.encode(STATUS)) is not None
+    hb, st = proto.sender("NODE_HEARTBEAT_14"), proto.sender("NODE_STATUS_14")  # power back on
+    assert rx.receive(hb.encode({"state": 0, "fault_flags": 0})) is not None
+    assert rx.receive(st.encode(STATUS)) is not None
+    assert (rx.restarts, rx.frames_lost, rx.rejected_total) == (1, 0, 0)

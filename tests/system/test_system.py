@@ -157,16 +157,27 @@ def test_both_traces_read_in_order_on_one_clock(tmp_path: Path, clock: str) -> N
         for m in frames:  # every frame is the DBC's
             if not m.is_error_frame:
                 proto.db.get_message_by_frame_id(m.arbitration_id).decode(m.data)
-        spans[name] = ts[-1] - ts[0]
-        # the control loop's last 100 SYNCs (start-up sends its own, counted on no grid)
-        syncs = [m for m in frames if m.arbitration_id == sync_id][-100:]
+        # from the first frame the host sent (the bench's boot-up heartbeats may precede it) to the end
+        first_host = next(m.timestamp for m in frames if m.is_rx == (name == "bench"))
+        spans[name] = ts[-1] - first_host
+        # the control loop's SYNCs: after the start-up's own (counted on no grid) and before the stop
+        rate = run.summary["rate_hz"]
+        # (the stop sends its safe targets at once, numbered with the next cycle: not on the grid)
+        t0 = ts[0] + run.summary["startup_s"] + 0.5 / rate
+        t1 = ts[0] + run.summary["stop_at_s"] - 0.5 / rate
+        syncs = [m for m in frames if m.arbitration_id == sync_id and t0 <= m.timestamp <= t1]
         cycles = [int(proto.db.decode_message(sync_id, m.data)["cycle"]) for m in syncs]
-        if name == "host":
+        if clock == "virtual":
+            assert len(syncs) >= 200  # 1.5 s at 150 Hz
+        if name == "host" and len(syncs) >= 2:  # a real-time run on a loaded machine may stop early
             # one clock: the time between two SYNCs is their cycle difference on the 150 Hz grid, give or
             # take how late the host woke (the trace's host time stamps every send)
             late_s = run.summary["timing"]["lateness_us_max"] / 1e6
-            grid_s = (cycles[-1] - cycles[0]) / run.summary["rate_hz"]
+            grid_s = (cycles[-1] - cycles[0]) / rate
             assert abs((syncs[-1].timestamp - syncs[0].timestamp) - grid_s) <= late_s + 2e-3
-    # both traces cover the same run, not two clocks' worth of time apart
-    assert 1.5 < spans["host"] < 1.5 + run.summary["startup_s"] + 2.0
-    assert 1.5 < spans["bench"] < spans["host"] + 2.0
+    # both traces cover the same run, not two clocks' worth of time apart: the host's from its first
+    # frame to the end of its stop sequence, the bench's the same plus its linger (and, in real time,
+    # however far it lagged)
+    stop = run.summary["stop_at_s"]
+    assert stop < spans["host"] < stop + 2.0
+    assert abs(spans["bench"] - spans["host"]) < 1.0
