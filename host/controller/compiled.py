@@ -30,8 +30,9 @@ def warm_up() -> bool:
     """Compile (or load from numba's cache) every kernel the host's cycle uses; whether they are compiled.
 
     A fresh checkout has no cache: the first process that builds a Controller compiles for 10-25 s on
-    the 2-core machine. Calling this once ahead of runs that have a deadline avoids that (.ci/run does,
-    before the tests, so no real-time test pays it inside its start-up budget). No clock is read here
+    the 2-core machine. Calling this once ahead of runs that have a deadline avoids that (the root
+    conftest.py does at the start of every pytest session, so no real-time test pays it inside its
+    start-up budget). No clock is read here
     (host/ has one clock, tests/host/test_one_clock.py)."""
     from host.controller.config import ControllerConfig
     from host.controller.core import Controller
