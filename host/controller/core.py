@@ -119,8 +119,10 @@ class Controller:
                 ref.volumes, self.p_lo, self.p_hi, cfg.ic)
         loops = DualLoop(cfg.loops, 12, self.p_lo, self.p_hi)  # a throwaway: the real one keeps its state
         e = ref.joint_energy
-        for _ in range(2):  # the second call has a previous measurement
-            loops.step(ref.q, ref.q.copy(), e, e.copy(), np.ones(12), e, e, self.dt, integrate=True)
+        ff = np.stack((e, e), axis=1)  # step passes the feedforward as column views (strided arrays):
+        for integrate in (True, False):  # another numba signature than contiguous ones; the second call
+            loops.step(ref.q, ref.q.copy(), e, e.copy(), np.ones(12), ff[:, 0], ff[:, 1], self.dt,
+                       integrate=integrate)  # has a previous measurement
         arm.fused.volumes(ref.q.copy())
         arm.tip_and_compliance(ref.q.copy(), ref.p.copy(), cfg.gravity)
         arm.tip_and_compliance(ref.q.copy(), None, cfg.gravity)

@@ -108,3 +108,26 @@ def test_pid_and_dual_loop_evolve_as_numpy() -> None:
         if k == 100:
             fast.reset()
             slow.reset()
+
+
+def test_a_controller_is_ready_to_run_once_built() -> None:
+    """Construction compiles (or loads from numba's cache) every kernel with the very signatures a
+    cycle uses: the first control cycles must not load one (a 15-25 ms stall once lost every node of a
+    real-time HIL run, 3 cycles after start-up, when the dual loop's strided feedforward views met a
+    warm-up made with contiguous arrays)."""
+    import host.controller.kernels as ck
+    import host.model.kernels as mk
+    from host.controller.core import Controller, Measurement
+    from host.tasks.spec import parse_task
+
+    task = parse_task({"trajectory": {"kind": "hold", "duration_s": 4.0}}, "hold.toml")
+    ctl = Controller(ARM, task, ControllerConfig(), 150.0)
+    dispatchers = [f for mod in (ck, mk) for f in vars(mod).values() if hasattr(f, "signatures")]
+    before = {f: len(f.signatures) for f in dispatchers}
+    q, p = ARM.default_state()
+    ctl.reset(Measurement(q.copy(), p.copy()))
+    for k in range(320):  # through the start-up ramp (no integration) into integrating control
+        out = ctl.step(Measurement(q.copy(), p.copy()), k / 150.0)
+        ctl.diagnose(out, Measurement(q.copy(), p.copy()))
+    grown = [f.__name__ for f in dispatchers if len(f.signatures) != before[f]]
+    assert grown == [], f"kernels compiled in the control loop, not at construction: {grown}"
