@@ -205,7 +205,8 @@ class _Checker:
         if isinstance(value, bool) or not isinstance(value, int | float) or (kind is int and
                                                                                not isinstance(value, int)):
             raise self.fail(where, value, "an integer" if kind is int else "a number")
-        if not math.isfinite(value):
+        finite = abs(value) <= 1e308 if isinstance(value, int) else math.isfinite(value)  # ints: any size
+        if not finite:
             raise self.fail(where, value, "a finite number")
         return kind(value)
 
@@ -309,7 +310,7 @@ def _parse_fault(c: _Checker, k: int, raw: Any) -> FaultSpec:
     where = f"faults[{k}]"
     raw = c.table(where, raw)
     kind = raw.get("type")
-    if kind not in FAULT_TYPES:
+    if not isinstance(kind, str) or kind not in FAULT_TYPES:  # a list or table is not hashable
         raise c.fail(f"{where}.type", kind, f"one of {', '.join(FAULT_TYPES)}")
     ft = FAULT_TYPES[kind]
     allowed = set(_COMMON_KEYS) | set(ft.params)
@@ -370,8 +371,10 @@ def load_scenario(path: str | Path, message_names: tuple[str, ...] | None = None
         raise ConfigError(f"{p}: cannot read scenario file: {exc}") from None
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses once per nesting level
+        raise ConfigError(f"{p}: not valid TOML: nested too deeply to parse") from None
     return parse_scenario(data, str(p), message_names)
 
 

@@ -11,6 +11,22 @@ class UmarmError(Exception):
 
     exit_code = 2
 
+    def __str__(self) -> str:
+        # One line whatever the message quotes: a TOML key, a path or an argument may hold a line break,
+        # and the CLI's contract is one error line (line breaks shown escaped, as repr shows them).
+        return one_line(super().__str__())
+
+
+# What str.splitlines() breaks a line at.
+_BREAKS = frozenset("\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every line break escaped (``\\n``), so it prints as one line."""
+    if _BREAKS.isdisjoint(text):
+        return text
+    return "".join(repr(ch)[1:-1] if ch in _BREAKS else ch for ch in text)
+
 
 class ConfigError(UmarmError):
     """A configuration or data file (morphology, task, scenario, DBC) is malformed or contradictory."""

@@ -24,8 +24,15 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     try:
         with p.open("rb") as fh:
             return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
+    except UnicodeDecodeError as exc:  # tomllib decodes the bytes itself; TOML is UTF-8
+        raise ConfigError(f"{what} file {str(p)!r} is not valid TOML: not UTF-8 ({exc.reason} at byte "
+                          f"{exc.start})") from None
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits (int() refuses it)
         raise ConfigError(f"{what} file {str(p)!r} is not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses once per nesting level: [[[[... thousands deep
+        raise ConfigError(f"{what} file {str(p)!r} is not valid TOML: nested too deeply to parse") from None
+    except OSError as exc:
+        raise ConfigError(f"{what} file {str(p)!r} cannot be read: {exc.strerror or exc}") from None
 
 
 class Fields:
@@ -102,7 +109,7 @@ class Fields:
                 raise ConfigError(f"{self.source}: missing field {self.where(key)!r}")
             return float(default)
         value = self.table[key]
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not _finite(value):
             raise self.fail(key, value, "a finite number")
         _check_range(self, key, value, lo, hi, lo_open)
         return float(value)
@@ -144,10 +151,18 @@ class Fields:
         if not isinstance(value, list) or (length is not None and len(value) != length):
             raise self.fail(key, value, f"an array of {n}numbers")
         for v in value:
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not _finite(v):
                 raise self.fail(key, value, f"an array of {n}finite numbers")
             _check_range(self, key, v, lo, hi, lo_open, whole=value)
         return [float(v) for v in value]
+
+
+def _finite(v: float) -> bool:
+    """math.isfinite, with TOML's unbounded integers: one beyond float's range is not a finite number."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 def _check_range(

@@ -12,7 +12,7 @@ import importlib
 import sys
 from typing import NoReturn
 
-from host.errors import UmarmError
+from host.errors import UmarmError, one_line
 
 # name -> (module, one-line help). Add a line here when a subcommand lands.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -43,7 +43,8 @@ class _SubcommandParser(argparse.ArgumentParser):
     usage is one ``--help`` away), not argparse's usage block followed by the message."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        # one_line: the message quotes the user's words ("unrecognized arguments: ..."), line breaks too
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,8 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0 if argv else 2
     name = argv[0]
-    if name not in COMMANDS:
-        parser.print_usage(sys.stderr)
+    if name not in COMMANDS:  # one line, as every other error (it names the commands; umarm -h has the rest)
         print(f"umarm: error: unknown command {name!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     module_name, help_text = COMMANDS[name]

@@ -51,6 +51,8 @@ class _Ctx:
 
 
 def _is_number(v: Any) -> bool:
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 1e308:  # TOML ints have any size
+        return False
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(float(v))
 
 
@@ -240,8 +242,10 @@ def load_morphology(name_or_path: str | Path) -> Morphology:
     path = resolve_arm_path(name_or_path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read the file: {exc}") from None
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses once per nesting level
+        raise ConfigError(f"{path}: not valid TOML: nested too deeply to parse") from None
     return parse_morphology(data, str(path))
