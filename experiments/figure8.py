@@ -92,6 +92,16 @@ def read_series(state_csv: Path) -> Series:
     )
 
 
+def read_series_or_empty(state_csv: Path) -> Series:
+    """``read_series``, or an empty series for a run that logged no control cycle: it stopped during
+    start-up (a fault, or real time not held on a loaded machine); its summary still has the figures."""
+    try:
+        return read_series(state_csv)
+    except UmarmError:
+        return Series(t=np.zeros(0), tip_err_mm=np.zeros(0), compliance_err=np.zeros(0),
+                      energy_j=np.zeros(0), x=np.zeros((0, 3)), x_d=np.zeros((0, 3)), profile=[])
+
+
 @dataclass
 class MethodRun:
     method: str
@@ -130,7 +140,7 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
     finally:
         if strategy is not None:
             strategy.close()
-    series = read_series(res.state_log)
+    series = read_series_or_empty(res.state_log)
     # the host's own figures (one definition): over the scored window, or the whole run when it
     # stopped before that window began (a fault)
     m = res.summary["metrics"]

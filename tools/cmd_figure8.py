@@ -190,10 +190,11 @@ def _plot(folder: Path, runs: dict[str, MethodRun], t_from: float) -> Path:
         a_pos.plot(s.t, s.tip_err_mm, color=c, lw=1, label=m)
         a_ce.plot(s.t, s.compliance_err, color=c, lw=1, label=m)
         a_en.plot(s.t, s.energy_j, color=c, lw=1, label=m)
-        a_xy.plot(1e3 * (s.x[:, 0] - s.x_d[0, 0]), 1e3 * (s.x[:, 1] - s.x_d[0, 1]), color=c, lw=1, label=m)
+        o = s.x_d[0] if len(s.t) else np.zeros(3)  # a run that stopped during start-up has no cycle
+        a_xy.plot(1e3 * (s.x[:, 0] - o[0]), 1e3 * (s.x[:, 1] - o[1]), color=c, lw=1, label=m)
     first = next(iter(runs.values())).series
-    a_xy.plot(1e3 * (first.x_d[:, 0] - first.x_d[0, 0]), 1e3 * (first.x_d[:, 1] - first.x_d[0, 1]), "k--",
-              lw=1, label="target")
+    o = first.x_d[0] if len(first.t) else np.zeros(3)
+    a_xy.plot(1e3 * (first.x_d[:, 0] - o[0]), 1e3 * (first.x_d[:, 1] - o[1]), "k--", lw=1, label="target")
     for ax, title, ylabel in ((a_pos, "(A) position error", "tip position error [mm]"),
                               (a_ce, "(B) compliance error", "relative compliance error [-]"),
                               (a_en, "(C) system energy", "system energy Σ p_i V_i [J]")):

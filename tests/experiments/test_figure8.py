@@ -173,3 +173,26 @@ def test_plot_scales_to_the_scored_window_marks_switches_and_has_units(tmp_path,
 
     with Image.open(path) as im:
         assert round(im.info["dpi"][0]) >= 150
+
+
+def test_a_run_that_stopped_during_start_up_still_plots(tmp_path) -> None:
+    """A method whose host stopped before its first control cycle (a fault, or real time not held on a
+    loaded machine: seen in a fresh clone's suite under a busy loop) wrote a state log with its header
+    only: it reads as an empty series (run_method keeps the run and its summary instead of raising), and
+    figure8.png is drawn with the other method's curves."""
+    from pathlib import Path
+
+    import tools.cmd_figure8 as cmd
+    from experiments.figure8 import MethodRun, Series, read_series_or_empty
+    from host.logging.state_log import StateLog
+
+    log = StateLog(tmp_path / "state.csv")  # the host's writer, closed before any cycle
+    log.close()
+    empty = read_series_or_empty(log.path)
+    assert empty.t.size == 0 and empty.x.shape == (0, 3)
+    t = np.arange(0, 3, 1 / 150)
+    x = np.zeros((t.size, 3))
+    ok = Series(t=t, tip_err_mm=t, compliance_err=t, energy_j=t, x=x, x_d=x, profile=["a"] * t.size)
+    runs = {"iterative": MethodRun("iterative", Path("."), 3, empty, {}),
+            "global": MethodRun("global", Path("."), 0, ok, {})}
+    assert cmd._plot(tmp_path, runs, 1.0).is_file()
