@@ -55,6 +55,9 @@ from dbc.names import NodeState, split_name
 if TYPE_CHECKING:
     from dbc.protocol import Protocol
 
+# the names rejections of frames that are no message are counted under (bounded: see FrameCheck.name)
+ERROR_FRAME, EXTENDED_ID, INVALID_ID = "error_frame", "extended_id", "invalid_id"
+
 REASONS: tuple[str, ...] = (
     "frame_type", "unknown_id", "dlc", "crc", "counter_repeat", "counter_skip", "out_of_range",
 )
@@ -89,7 +92,9 @@ class FrameCheck(NamedTuple):
     """``frame_type`` / ``unknown_id`` / ``dlc`` / ``crc`` when one of the checks before the counter
     failed (for a receiver without an acceptance filter), None when the frame passed them."""
     name: str
-    """What a rejection is counted under: the message name, or ``0x123`` / ``0x1234567x`` for IDs."""
+    """What a rejection is counted under: the message name, ``0x123`` for an 11-bit ID the DBC lacks,
+    or one name per kind for the rest (``error_frame``, ``extended_id``, ``invalid_id``): a bounded set,
+    so a device babbling random IDs cannot grow the counts without limit."""
     alive: int
     in_range: bool
     """Every signal within its [min, max] and value table (the check after the counter)."""
@@ -154,12 +159,13 @@ class FrameChecker:
         """
         fid = msg.arbitration_id
         if msg.is_error_frame:
-            return _new(FrameCheck, ("frame_type", f"0x{fid:03X}", 0, False, None))
+            return _new(FrameCheck, ("frame_type", ERROR_FRAME, 0, False, None))
         entry = None if msg.is_extended_id else self.table.get(fid)
         if entry is None:
             if msg.is_extended_id:
-                return _new(FrameCheck, ("frame_type", f"0x{fid:08X}x", 0, False, None))
-            return _new(FrameCheck, ("unknown_id", f"0x{fid:03X}", 0, False, None))
+                return _new(FrameCheck, ("frame_type", EXTENDED_ID, 0, False, None))
+            return _new(FrameCheck, ("unknown_id", f"0x{fid:03X}" if fid <= 0x7FF else INVALID_ID, 0, False,
+                                     None))
         name = entry.name
         if msg.is_remote_frame or msg.is_fd:
             return _new(FrameCheck, ("frame_type", name, 0, False, None))
@@ -211,6 +217,7 @@ class Receiver:
         self._last: dict[int, int] = {}
         self._rejected: dict[tuple[str, str], int] = {}
         self._n_rejected = 0
+        self.last_rejection: tuple[str, str] | None = None  # (name, reason) of the latest rejected frame
         self.received = 0
         self.accepted = 0
         self.filtered = 0
@@ -252,7 +259,7 @@ class Receiver:
                 and chk.frame.signals["state"] == NodeState.BOOT)
 
     def _reject(self, name: str, reason: str) -> None:
-        key = (name, reason)
+        self.last_rejection = key = (name, reason)
         self._rejected[key] = self._rejected.get(key, 0) + 1
         self._n_rejected += 1
 
@@ -267,7 +274,7 @@ class Receiver:
         self.received += 1
         fid = msg.arbitration_id
         if msg.is_error_frame:
-            self._reject(f"0x{fid:03X}", "frame_type")
+            self._reject(ERROR_FRAME, "frame_type")
             return None
         accept = self._accept
         if accept is not None and (msg.is_extended_id or fid not in accept):

@@ -210,20 +210,34 @@ class TxRx:
             self.foreign_host_frames += 1
 
     def _attribute_rejections(self) -> None:
-        """Turn the receiver's new (message, reason) rejections into per-node E2E events."""
+        """Turn the receiver's new rejections into per-node E2E events.
+
+        One frame in, at most one rejection: the receiver's ``last_rejection`` names it, so the cost per
+        frame does not grow with the number of distinct (message, reason) pairs seen so far (a device
+        babbling random IDs once made it 7 ms a frame after 61 000 of them: tests/fuzz)."""
+        new = self.rx.rejected_total - self._rejected_total
         self._rejected_total = self.rx.rejected_total
+        if new != 1 or self.rx.last_rejection is None:  # not one frame's worth: count them all
+            self._attribute_all()
+            return
+        name, reason = self.rx.last_rejection
+        self._rejected_seen[(name, reason)] = self._rejected_seen.get((name, reason), 0) + 1
+        self._attribute(name, reason, 1)
+
+    def _attribute_all(self) -> None:
         for key, count in self.rx.rejected.items():
             new = count - self._rejected_seen.get(key, 0)
-            if new <= 0:
-                continue
-            self._rejected_seen[key] = count
-            name, reason = key
-            msg_kind, nn = self.proto.kind_and_index(name)
-            if nn is None or not msg_kind.startswith("NODE_"):
-                continue
-            kind = "crc" if reason == "crc" else "counter"
-            for _ in range(new):
-                self.sup.on_e2e_error(nn, kind)
+            if new > 0:
+                self._rejected_seen[key] = count
+                self._attribute(*key, new)
+
+    def _attribute(self, name: str, reason: str, n: int) -> None:
+        msg_kind, nn = self.proto.kind_and_index(name)
+        if nn is None or not msg_kind.startswith("NODE_"):
+            return
+        kind = "crc" if reason == "crc" else "counter"
+        for _ in range(n):
+            self.sup.on_e2e_error(nn, kind)
 
     # -- send --------------------------------------------------------------------------------------
     def _send(self, msg: can.Message) -> None:

@@ -192,7 +192,6 @@ class MonitorState:
         self._sync_t: float | None = None
         self._sync_cycle: int | None = None
         self._command: tuple[str, float] | None = None
-        self._rejected_seen: dict[tuple[str, str], int] = {}
         self._rejected_at_snapshot = dict.fromkeys(REASONS, 0)
 
     # -- feeding -----------------------------------------------------------------------------------
@@ -259,21 +258,20 @@ class MonitorState:
                 self.rx.forget(name)
 
     def _attribute_rejections(self) -> None:
-        """The receiver's new (message, reason) rejections, booked to the node that sent them."""
-        for key, count in self.rx.rejected.items():
-            new = count - self._rejected_seen.get(key, 0)
-            if new <= 0:
-                continue
-            self._rejected_seen[key] = count
-            name, reason = key
-            nn = self._node_of_name.get(name)
-            if nn is None:
-                continue
-            node = self.nodes[nn - 1]
-            if reason == "crc":
-                node.crc += new
-            elif reason in COUNTER_REASONS:
-                node.counter += new
+        """The frame's rejection (one frame in, at most one: ``Receiver.last_rejection``), booked to the
+        node that sent it -- in constant time, however many distinct IDs were rejected before."""
+        key = self.rx.last_rejection
+        if key is None:
+            return
+        name, reason = key
+        nn = self._node_of_name.get(name)
+        if nn is None:
+            return
+        node = self.nodes[nn - 1]
+        if reason == "crc":
+            node.crc += 1
+        elif reason in COUNTER_REASONS:
+            node.counter += 1
 
     def _stale(self, node: _Node, t: float) -> bool:
         return node.last_frame_t is not None and t - node.last_frame_t > self.th.node_s

@@ -291,3 +291,34 @@ def test_a_clean_run_reports_no_node_fault_and_a_lost_node_is_named(buses) -> No
         reports.append(node_fault_report(sup))
     assert reports[2]["degraded"] == [] and reports[4]["degraded"] == []
     assert reports[5]["degraded"] == ["lost VALVE_11"] and reports[5]["lost_total"] == 1
+
+
+def test_rejections_of_random_ids_keep_bounded_counts(buses) -> None:
+    """A device babbling random IDs (extended, error frames, 11-bit IDs the DBC lacks) is counted under a
+    bounded set of names, so neither the receiver's counts nor the host's bookkeeping grow with the
+    number of distinct IDs (the receive path once walked them all on every frame: tests/fuzz); a CRC
+    failure among them is still booked to its node."""
+    import numpy as np
+
+    host_bus, node_bus = buses
+    sup, io = make(host_bus)
+    rng = np.random.default_rng(5)
+    for k in range(3000):
+        kind = k % 3
+        if kind == 0:
+            msg = can.Message(arbitration_id=int(rng.integers(0, 1 << 29)), is_extended_id=True, data=b"\0")
+        elif kind == 1:
+            msg = can.Message(arbitration_id=int(rng.integers(0, 1 << 29)), is_error_frame=True)
+        else:
+            msg = can.Message(arbitration_id=int(rng.integers(0x200, 0x700)), is_extended_id=False, data=b"")
+        node_bus.send(msg)
+    good = PROTO.sender(status_name(6)).encode({"pressure": 50.0, "valve_cmd": 0.0, "state": 2, "fault": 0})
+    bad = bytearray(good.data)
+    bad[2] ^= 0x10
+    node_bus.send(can.Message(arbitration_id=good.arbitration_id, data=bad, is_extended_id=False))
+    assert io.poll() == 3001
+    rejected = io.rx.rejected
+    assert sum(rejected.values()) == 3001
+    names = {name for name, _reason in rejected}
+    assert {"extended_id", "error_frame"} <= names and len(names) <= 0x700 - 0x200 + 3
+    assert sup.e2e_errors[5] == 1 and sup.e2e_errors.sum() == 1
