@@ -72,6 +72,19 @@ def test_the_same_case_twice_gives_the_same_bytes(cases: CaseRunner, name: str) 
     assert c.figures["trace_sha256"] != a.figures["trace_sha256"]
 
 
+def test_the_long_cases_are_valid_test_cases() -> None:
+    """``bench/scenarios/hil_long/``: cases too long for every CI run (random_loss_30s: 31 s simulated,
+    about a minute of wall time here), run with ``umarm hil``; the suite keeps them loadable."""
+    from bench.hil_case import parse_case
+    from bench.scenario import load_scenario
+
+    long_cases = sorted((SCENARIOS.parent / "hil_long").glob("*.toml"))
+    assert "random_loss_30s" in [p.stem for p in long_cases]
+    for path in long_cases:
+        case = parse_case(load_scenario(path), str(path))
+        assert case.expect  # a case states what must hold
+
+
 # -- nominal ---------------------------------------------------------------------------------------------
 def test_nominal_bus_load_is_the_budgets(cases: CaseRunner) -> None:
     """SYNC + 5 targets + 24 status per cycle plus the 10 Hz heartbeats, worst-case stuffing, at 150 Hz."""
