@@ -196,9 +196,7 @@ class BenchRunner:
             self.frames_to_bus += 1
             self._error_echoes_due += msg.is_error_frame
             if trace is not None:
-                trace(can.Message(timestamp=self._trace_clock(), arbitration_id=msg.arbitration_id,
-                                  is_extended_id=msg.is_extended_id, is_error_frame=msg.is_error_frame,
-                                  data=msg.data, dlc=msg.dlc, is_rx=False))
+                trace(self._stamped(msg, is_rx=False))
         frames = arm.take_mocap()
         if frames and self.mocap_sender is not None:
             for frame in frames:
@@ -216,9 +214,7 @@ class BenchRunner:
             return False
         self.frames_from_bus += 1
         if self.trace is not None:
-            self.trace(can.Message(timestamp=self._trace_clock(), arbitration_id=msg.arbitration_id,
-                                   is_extended_id=msg.is_extended_id, is_error_frame=msg.is_error_frame,
-                                   data=msg.data, dlc=msg.dlc, is_rx=True))
+            self.trace(self._stamped(msg, is_rx=True))
         # Never before the previous frame: the bus delivered them in this order, and each run re-anchors
         # the epoch, so after a lag a later frame could otherwise map to an earlier time and overtake one
         # of its own ID on the wire (a counter error the host never made).
@@ -228,8 +224,11 @@ class BenchRunner:
         self.arm.from_host(msg, t)
         return True
 
-    def _trace_clock(self) -> float:
-        return time.monotonic() - self._trace_t0
+    def _stamped(self, msg: can.Message, is_rx: bool) -> can.Message:
+        """A copy of ``msg`` for the trace, stamped now on the trace's clock."""
+        return can.Message(timestamp=time.monotonic() - self._trace_t0, arbitration_id=msg.arbitration_id,
+                           is_extended_id=msg.is_extended_id, is_error_frame=msg.is_error_frame,
+                           data=msg.data, dlc=msg.dlc, is_rx=is_rx)
 
     def wait_for_host(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> bool:
         """Block (no CPU, simulation time stopped) until the host's first frame arrives; True if it did.

@@ -29,6 +29,7 @@ from host.config import HostConfig
 from host.errors import UmarmError
 from host.fields import read_toml
 from host.logging.state_log import read_state_log
+from host.metrics import headline
 from host.model import ArmModel
 from host.tasks.spec import Task, parse_task, resolve_task_path
 
@@ -144,11 +145,11 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
     # the host's own figures (one definition): over the scored window, or the whole run when it
     # stopped before that window began (a fault)
     m = res.summary["metrics"]
-    f = m if m["scored_cycles"] else m["whole_run"]
+    f, scored = headline(m)
     fig: dict[str, Any] = {
         "position_rmse_mm": f["tip_rmse_mm"], "position_error_max_mm": f["tip_error_max_mm"],
         "compliance_error": f["compliance_error_mean"], "energy_J_mean": f["system_energy_mean_j"],
-        "figures_over": f"t >= {m['scored_from_s']:g} s" if m["scored_cycles"] else "whole run"}
+        "figures_over": f"t >= {m['scored_from_s']:g} s" if scored else "whole run"}
     system = res.summary.get("system", {})
     updates = res.summary.get("compliance_updates")
     cycles = res.summary["metrics"]["control_cycles"]

@@ -114,7 +114,7 @@ class HostApp:
         self.controller = None if listen_only else Controller(arm, task, cfg.controller, rate_hz)
         self.sched = Scheduler(rate_hz, spin_s=cfg.spin_s)
         self.metrics = RunMetrics(scored_from_s=task.scored_from_s)
-        self._cycle_span_s = (0.0, 0.0)  # host time of the first and the last control cycle run
+        self._first_cycle_s = self._last_cycle_s = 0.0  # host time of the first and last control cycle
         self.state_log = StateLog(run_folder.state_log) if run_folder and not listen_only else None
         self.recording = None
         if run_folder and cfg.logging.rrd and not listen_only:
@@ -329,7 +329,9 @@ class HostApp:
             ctl.diagnose(out, meas)
             self.p_cmd_pa = out.p_cmd
             self.run_cycles += 1
-            self._cycle_span_s = (self._cycle_span_s[0] if self.run_cycles > 1 else self.now(), self.now())
+            self._last_cycle_s = self.now()
+            if self.run_cycles == 1:
+                self._first_cycle_s = self._last_cycle_s
             self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
             if self.on_cycle is not None:
                 self.on_cycle(self)
@@ -521,7 +523,7 @@ class HostApp:
 
     def loop_rate_hz(self) -> float | None:
         """Control cycles per second actually run, between the first and the last (None below two)."""
-        span = self._cycle_span_s[1] - self._cycle_span_s[0]
+        span = self._last_cycle_s - self._first_cycle_s
         return round((self.run_cycles - 1) / span, 3) if self.run_cycles > 1 and span > 0 else None
 
     def summary(self) -> dict[str, Any]:

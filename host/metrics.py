@@ -14,6 +14,13 @@ import numpy as np
 from host.controller.core import StepOutput, compliance_error
 
 
+def headline(metrics: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+    """(the figures to report, whether they are the scored window's) from ``RunMetrics.summary()``: the
+    scored window's, or the whole run's when the run stopped before that window began."""
+    scored = bool(metrics["scored_cycles"])
+    return (metrics if scored else metrics["whole_run"]), scored
+
+
 @dataclass
 class RunMetrics:
     """The run's figures, each with one definition wherever it is shown (result line, summary.json,

@@ -64,8 +64,10 @@ def demo_summary(run: Any, lost_after_cycles: int) -> dict[str, Any]:
     definition): over the task's scored window, the first full loop on, when the profile switching
     starts, as ``umarm figure8`` and the paper score it. A run that stopped before that window began
     reports its whole-run figures instead (``figures_over`` says which)."""
+    from host.metrics import headline
+
     m, timing, system = run.summary["metrics"], run.summary["timing"], run.summary["system"]
-    fig = m if m["scored_cycles"] else m["whole_run"]
+    fig, scored = headline(m)
     sim = system.get("bench_sim_time_s")
     return {
         "run_dir": str(run.run_dir),
@@ -74,7 +76,7 @@ def demo_summary(run: Any, lost_after_cycles: int) -> dict[str, Any]:
         "position_rmse_mm": fig["tip_rmse_mm"],
         "compliance_error": fig["compliance_error_mean"],
         "energy_J_mean": fig["system_energy_mean_j"],
-        "figures_over": f"t >= {m['scored_from_s']:g} s" if m["scored_cycles"] else "the whole run",
+        "figures_over": f"t >= {m['scored_from_s']:g} s" if scored else "the whole run",
         "node_faults": run.summary["node_faults"]["degraded"],
         "loop_rate_hz": system["loop_rate_hz"],
         "deadline_misses": timing["deadline_misses"],

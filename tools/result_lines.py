@@ -20,13 +20,16 @@ def verdict(summary: dict[str, Any]) -> str:
 
 def figure_lines(summary: dict[str, Any]) -> list[str]:
     """Tip RMSE, compliance error, loop rate, deadline misses and node faults, one per line."""
+    from host.metrics import headline
+
     m, t = summary["metrics"], summary["timing"]
+    figs, scored = headline(m)
     if not m["control_cycles"]:
-        figs, over = m, "no control cycle ran"
-    elif m["scored_cycles"]:
-        figs, over = m, f"t >= {m['scored_from_s']:g} s"
+        over = "no control cycle ran"
+    elif scored:
+        over = f"t >= {m['scored_from_s']:g} s"
     else:
-        figs, over = m["whole_run"], "the whole run (it stopped before the scored window)"
+        over = "the whole run (it stopped before the scored window)"
 
     def fmt(v: Any, spec: str) -> str:
         return "n/a" if v is None else format(v, spec)
