@@ -11,5 +11,7 @@ from __future__ import annotations
 
 def pytest_sessionstart(session: object) -> None:
     from host.controller.compiled import warm_up
+    from node_emulator.hardware import warm_up as warm_up_nodes
 
     warm_up()
+    warm_up_nodes()

@@ -13,8 +13,11 @@ writes the target and mode arrays of ``RegulatorBank`` here. Pure maths, no I/O.
 
 from __future__ import annotations
 
+from types import ModuleType
+
 import numpy as np
 
+from host.model.jit import compiled
 from node_emulator.clock import NodeClocks
 from node_emulator.config import NodeConfig
 from node_emulator.fault_bits import OVERPRESSURE, SENSOR_FAULT, SUPPLY_LOW, VALVE_FAULT
@@ -24,6 +27,11 @@ from node_emulator.sensor import SensorBank
 from node_emulator.valve import ValveBank
 
 SCHEDULE_STEP_KPA = 2.0  # pressure grid of the flow-linearisation tables
+
+
+def _kernel() -> ModuleType | None:
+    """The compiled tick loop; None where numba is missing or ``UMARM_NO_JIT=1`` (the numpy passes run)."""
+    return compiled("node_emulator.hardware_kernel")
 
 
 class NodeHardware:
@@ -59,6 +67,8 @@ class NodeHardware:
         self._hold_needed = np.array([lim.overpressure_after_s, flt.sensor_fault_after_s,
                                       flt.supply_low_after_s, flt.valve_fault_after_s])[:, None]
         self._bits = np.array([OVERPRESSURE, SENSOR_FAULT, SUPPLY_LOW, VALVE_FAULT], dtype=np.uint8)[:, None]
+        self._hold_needed_1d = np.ascontiguousarray(self._hold_needed[:, 0])
+        self._bits_1d = np.ascontiguousarray(self._bits[:, 0]).astype(np.int64)
         self.detected = np.zeros(n, dtype=np.uint8)  # hardware fault bits currently detected
         self.reported = np.zeros(n, dtype=np.uint8)  # the bits last handed to the node's firmware
         self._snapshot: tuple[list[float], list[float]] | None = None
@@ -86,15 +96,64 @@ class NodeHardware:
         p_gauge = np.asarray(chamber_gauge_pa, dtype=float)
         if dt <= 0.0:
             return np.zeros(self.n)
-        t_end = t + dt
-        true_kpa = p_gauge * 1e-3
+        kernel = _kernel()
+        if kernel is not None:
+            return self._advance_compiled(kernel, t, dt, p_gauge)
+        self.regulator.refresh_schedule(self.sensor.measured_kpa)
+        fill_open, exhaust_open = self._ticks_numpy(t, t + dt, p_gauge * 1e-3)
+        # Flow is linear in each side's opening at the held pressure.
+        fill, exhaust = self.valve.unit_flows(p_gauge + self.p_atm_pa, self.supply_gauge_pa + self.p_atm_pa,
+                                              self.p_atm_pa)
+        self._monitor(dt)
+        return (fill * fill_open - exhaust * exhaust_open) / dt
+
+    def _advance_compiled(self, kernel: ModuleType, t: float, dt: float, p_gauge: np.ndarray) -> np.ndarray:
+        """``advance`` through the compiled loops (hardware_kernel.py): the same steps, state in place."""
+        reg, v, s = self.regulator, self.valve, self.sensor
+        sch = reg.schedule
+        if sch is not None:
+            kernel.schedule_gains(s.measured_kpa, float(sch.grid[0]), sch.inv_step, sch.g, sch.table, sch.row,
+                                  reg.gain_fill, reg.gain_exhaust)
+        fill_open, exhaust_open = self._ticks_compiled(kernel, t, t + dt, p_gauge * 1e-3)
+        o = v.orifices
+        mdot = np.empty(self.n)
+        kernel.flows_and_monitor(dt, p_gauge, self.supply_gauge_pa, self.p_atm_pa, o.k, o.b, o.inv_1mb,
+                                 o.laminar_slope, fill_open, exhaust_open, s.measured_kpa, s.code, s.low_code,
+                                 s.high_code, reg.command, reg.target_kpa, v.position, v.expected,
+                                 self._over_kpa, self._supply_err, self._valve_mismatch, self._held,
+                                 self._hold_needed_1d, self._bits_1d, self.detected, mdot)
+        return mdot
+
+    def _ticks_compiled(self, kernel: ModuleType, t: float, t_end: float,
+                        true_kpa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ticks of (t, t_end] through the compiled loop (hardware_kernel.py), state updated in place."""
+        s, reg, v, clocks = self.sensor, self.regulator, self.valve, self.clocks
+        if v.position is v.expected:  # the numpy pass may leave them one array; the loop writes both
+            v.position = v.position.copy()
+        max_ticks = int((t_end - t) / float(clocks.period_global.min())) + 2
+        noise, row0 = s.noise_rows(max_ticks)
+        fill_open = np.empty(self.n)
+        exhaust_open = np.empty(self.n)
+        passes = kernel.run_ticks(
+            t, t_end, true_kpa, clocks.next_tick, clocks.period_global,
+            s.offset_kpa, s.extra_offset_kpa, noise, row0, s.scale, s.zero, s.forced, s.forced_code,
+            s.full_code, s.kpa_per_code, s.code, s.measured_kpa,
+            reg.target_kpa, reg.kp, reg.integral, reg.ki_h, reg.use_kd, reg.beta, reg.rate, reg.rate_gain,
+            reg.last_meas, reg.kd, reg.gain_fill, reg.gain_exhaust, reg.i_limit, reg.regulating,
+            reg.fixed_command, reg.command, v.expected, v.alpha, v.stuck, v.position, fill_open, exhaust_open)
+        if passes:
+            s.used_rows(passes)
+            self._snapshot = None
+        return fill_open, exhaust_open
+
+    def _ticks_numpy(self, t: float, t_end: float, true_kpa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ticks of (t, t_end] as numpy passes over the nodes due (the compiled loop's reference)."""
         clocks = self.clocks
         # Time integrals of the fill-side (x > 0) and exhaust-side (x < 0) opening over the step,
         # split at the ticks inside it (the spool position is constant between ticks).
         fill_open = np.zeros(self.n)
         exhaust_open = np.zeros(self.n)
         seg_start = t
-        self.regulator.refresh_schedule(self.sensor.measured_kpa)
         while True:
             nxt = clocks.next_tick
             due = nxt <= t_end
@@ -115,11 +174,7 @@ class NodeHardware:
         w = t_end - seg_start
         fill_open += w * np.maximum(x, 0.0)
         exhaust_open -= w * np.minimum(x, 0.0)
-        # Flow is linear in each side's opening at the held pressure.
-        fill, exhaust = self.valve.unit_flows(p_gauge + self.p_atm_pa, self.supply_gauge_pa + self.p_atm_pa,
-                                              self.p_atm_pa)
-        self._monitor(dt)
-        return (fill * fill_open - exhaust * exhaust_open) / dt
+        return fill_open, exhaust_open
 
     def snapshot(self) -> tuple[list[float], list[float]]:
         """Measured pressures (kPa) and valve commands as Python lists, computed once per tick state.
@@ -167,3 +222,13 @@ class NodeHardware:
         self._held[:, i] = 0.0
         self.detected[i] = 0
         self.reported[i] = 0
+
+
+def warm_up() -> bool:
+    """Compile (or load from numba's cache) the tick loop ahead of a run with a deadline; whether it is
+    compiled. Why: a fresh checkout compiles it for a few seconds on first use (the root conftest.py
+    calls this at the start of every pytest session, as it warms the host's kernels)."""
+    from node_emulator.config import load_config
+
+    NodeHardware(load_config()).advance(0.0, 0.002, np.zeros(load_config().nodes.count))
+    return _kernel() is not None

@@ -61,8 +61,8 @@ class RegulatorBank:
         self.rate_gain = (1.0 - self.beta) / tick_s
         self.i_limit = np.asarray(integral_limit, dtype=float)
         self.schedule = schedule
-        self._gain_fill = np.ones(n)
-        self._gain_exhaust = np.ones(n)
+        self.gain_fill = np.ones(n)
+        self.gain_exhaust = np.ones(n)
         self.mode = np.full(n, CLOSED, dtype=np.int8)
         self.regulating = np.zeros(n, dtype=bool)  # mode == REGULATE, kept in step with ``mode``
         self.all_regulating = False
@@ -90,7 +90,7 @@ class RegulatorBank:
         step moves the pressure by a few, and the lookup is the regulator's costliest part.
         """
         if self.schedule is not None:
-            self._gain_fill, self._gain_exhaust = self.schedule.gains(measured_kpa)
+            self.gain_fill, self.gain_exhaust = self.schedule.gains(measured_kpa)
 
     def tick(self, mask: np.ndarray | None, measured_kpa: np.ndarray) -> None:
         """One regulator tick on the nodes in ``mask`` (None = all nodes)."""
@@ -99,7 +99,7 @@ class RegulatorBank:
         if self.use_kd:
             rate = self.beta * self.rate + self.rate_gain * (measured_kpa - self.last_meas)
             raw = raw - self.kd * rate
-        raw = raw * np.where(raw >= 0.0, self._gain_fill, self._gain_exhaust)
+        raw = raw * np.where(raw >= 0.0, self.gain_fill, self.gain_exhaust)
         u = np.minimum(np.maximum(raw, -1.0), 1.0)
         # Conditional integration: freeze the integral while the valve saturates in the error's direction.
         pushing = (u != raw) & (raw * err > 0.0)

@@ -9,21 +9,13 @@ from __future__ import annotations
 
 from types import ModuleType
 
+from host.model import jit
 from host.model.fused import compiled_kernels
-
-_KERNELS: ModuleType | bool | None = None
 
 
 def kernels() -> ModuleType | None:
     """host.controller.kernels once numba has loaded it, else None (use the numpy body)."""
-    global _KERNELS
-    if _KERNELS is None:
-        _KERNELS = False
-        if compiled_kernels() is not None:
-            from host.controller import kernels as k
-
-            _KERNELS = k
-    return _KERNELS or None
+    return jit.compiled("host.controller.kernels") if compiled_kernels() is not None else None
 
 
 def warm_up() -> bool:

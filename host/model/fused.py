@@ -25,11 +25,9 @@ No state is kept between calls (constants only), so one ArmModel may be shared b
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from host.model import linalg
+from host.model import jit, linalg
 from host.model.compliance import VEC_COLS, VEC_ROWS
 from host.model.gravity import Gravity
 from host.model.kinematics import _LEVI_CIVITA, Chain
@@ -85,23 +83,10 @@ def pack_constants(chain: Chain, routing: Routing, B: np.ndarray, N: np.ndarray,
     return c
 _ZEROS12 = np.zeros(N_AXES)  # placeholder for the unused pressure argument (never written)
 _ZEROS24 = np.zeros(24)
-_KERNELS: object = None  # host.model.kernels once loaded, False when numba is not installed
-
-
 def compiled_kernels() -> object | None:
     """host.model.kernels (numba), imported on first use; None where numba is missing or disabled
     (``UMARM_NO_JIT=1``), in which case the numpy pass below serves every call."""
-    global _KERNELS
-    if _KERNELS is None:
-        _KERNELS = False
-        if not os.environ.get("UMARM_NO_JIT"):
-            try:
-                from host.model import kernels
-
-                _KERNELS = kernels
-            except ImportError:
-                pass
-    return _KERNELS or None
+    return jit.compiled("host.model.kernels")
 
 
 def _feature(ia: int, ib: int) -> int:

@@ -15,9 +15,8 @@ import warnings
 import numpy as np
 import pytest
 
-from host.controller import compiled as compiled_controller
 from host.controller.reference_model import evaluate_reference
-from host.model import ArmModel, actuation, compliance, fused, mckibben
+from host.model import ArmModel, actuation, compliance, fused, jit, mckibben
 from host.model.arm import LEADING_MUSCLES, TRAILING_MUSCLES
 from host.model.kinematics import tip_jacobian
 
@@ -30,8 +29,8 @@ FIELDS = ("tip", "J", "K_q", "C_q", "C_x", "vec_C_x", "J_c", "G_tilde", "princip
 def implementation(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Every test below runs once per implementation of the pass (numba missing: both are numpy)."""
     if request.param == "numpy":
-        monkeypatch.setattr(fused, "_KERNELS", False)
-        monkeypatch.setattr(compiled_controller, "_KERNELS", False)
+        monkeypatch.setitem(jit._LOADED, "host.model.kernels", None)
+        monkeypatch.setitem(jit._LOADED, "host.controller.kernels", None)
     return request.param
 
 
