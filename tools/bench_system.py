@@ -15,6 +15,7 @@ import json
 import os
 import sys
 import tempfile
+import time
 from dataclasses import replace
 
 
@@ -38,8 +39,10 @@ def main() -> int:
                                                        lost_after_cycles=REALTIME_LOST_AFTER_CYCLES))
             load = os.getloadavg()[0]
             print(f"run {k + 1}/{args.repeat}, {clock} time ...", file=sys.stderr)
+            cpu0 = time.process_time()
             with tempfile.TemporaryDirectory() as tmp:
                 r = run_system("baseline", task, tmp, host_config=cfg, duration_s=args.seconds, clock=clock)
+            cpu_s = time.process_time() - cpu0
             t, sy = r.summary["timing"], r.summary["system"]
             pc = sy["bench_pacing"]
             row = {"clock": clock, "loadavg_1min": round(load, 2), "exit": r.exit_code,
@@ -51,6 +54,8 @@ def main() -> int:
                    "wall_s": round(r.wall_time_s, 2), "stop": (r.summary["stop_cause"] or "")[:70]}
             if clock == "virtual":
                 row["sim_speed"] = round(pc["sim_time_s"] / pc["wall_s"], 3)
+                # per CPU second of this process (start-up included): what a shared machine does not blur
+                row["sim_per_cpu_s"] = round(pc["sim_time_s"] / cpu_s, 3)
             else:
                 row["bench_busy"] = round(pc.get("busy_s", 0.0) / max(pc.get("sim_time_s", 0.0), 1e-9), 3)
                 row["bench_max_lag_ms"] = round(pc.get("max_lag_ms", 0.0), 1)
