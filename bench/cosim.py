@@ -61,6 +61,22 @@ class HostStall:
 
 
 @dataclass(frozen=True)
+class HostRefusal:
+    """A window in which the host's bus refuses its frames: each send raises with ``probability``
+    (``host_tx_failure``), or every send raises and nothing is delivered (``bus_off``)."""
+
+    start_s: float
+    duration_s: float
+    bus_off: bool = False
+    probability: float = 1.0
+    mode: str = "raise"  # raise | queue_full
+    index: int = 0  # the fault's position in the scenario (its random stream)
+
+    def active(self, t_s: float) -> bool:
+        return self.start_s <= t_s < self.start_s + self.duration_s
+
+
+@dataclass(frozen=True)
 class HostTiming:
     """The simulated host platform. Default delay: the real host's read-to-send time, measured p50
     (``umarm host`` on this machine, docs/hil.md)."""
@@ -68,6 +84,7 @@ class HostTiming:
     tx_delay_s: float = 0.0008
     tx_jitter_s: float = 0.0002
     stalls: tuple[HostStall, ...] = field(default_factory=tuple)
+    refusals: tuple[HostRefusal, ...] = field(default_factory=tuple)
 
 
 class SimBus(can.BusABC):
@@ -80,12 +97,14 @@ class SimBus(can.BusABC):
         self.channel_info = f"lock-step wire model ({channel})"
         self.accepting = True  # False once the host has stopped: deliveries are dropped (and counted)
         self.dropped_after_stop = 0
+        self.dropped_bus_off = 0  # delivered while the host's controller was bus-off (never received)
         super().__init__(channel=channel, **kwargs)
 
     def fileno(self) -> int:
         return self._fd
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._world.refuse_or_pass(msg)  # raises as python-can's interfaces do on a refused frame
         # a copy: the host stamps its own for the trace after the send
         self._world.from_host(can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data),
                                           is_extended_id=msg.is_extended_id, dlc=msg.dlc, is_rx=False))
@@ -100,6 +119,9 @@ class SimBus(can.BusABC):
     def deliver(self, msg: can.Message) -> None:
         if not self.accepting:
             self.dropped_after_stop += 1
+            return
+        if self._world.host_bus_off():
+            self.dropped_bus_off += 1
             return
         msg.is_rx = True
         msg.channel = None
@@ -133,6 +155,10 @@ class CoSim:
         self._send_t = 0.0
         self._stalls = sorted(self.timing.stalls, key=lambda s: s.start_s)
         self.stalls_applied: list[dict[str, float]] = []
+        self._refusals = self.timing.refusals
+        self._refusal_rng = {r.index: np.random.default_rng([seed, 0x7E58, r.index]) for r in self._refusals}
+        self.refused: dict[str, int] = {}  # frames the host's bus refused, by mode (bus_off, raise, ...)
+        self._t_now = 0.0  # the world's instant while it runs (deliveries happen inside _run)
         self.host_frames = 0  # frames the host handed to the bus
         self.late_host_frames = 0  # frames handed in before the wire's time (never expected)
         self.frames_to_host = 0  # frames the wire delivered to the host's side
@@ -153,6 +179,26 @@ class CoSim:
             t = self.arm.now
         self.host_frames += 1
         self.arm.from_host(msg, t)
+
+    def refuse_or_pass(self, msg: can.Message) -> None:
+        """Raise as a real interface would where a host_tx_failure or host_bus_off refuses ``msg`` now."""
+        t = self._now_ns * 1e-9
+        for r in self._refusals:
+            if not r.active(t):
+                continue
+            kind = "bus_off" if r.bus_off else r.mode
+            rng = self._refusal_rng[r.index]
+            if not r.bus_off and r.probability < 1.0 and rng.random() >= r.probability:
+                continue
+            self.refused[kind] = self.refused.get(kind, 0) + 1
+            text = {"bus_off": "controller is bus-off (ENETDOWN)",
+                    "queue_full": "transmit queue full (ENOBUFS)"}.get(kind, "transmit failed")
+            raise can.CanOperationError(f"0x{msg.arbitration_id:03X}: {text}")
+
+    def host_bus_off(self) -> bool:
+        """The host's controller is bus-off at the world's current instant: nothing reaches it."""
+        t = self._t_now
+        return any(r.bus_off and r.active(t) for r in self._refusals)
 
     def stop_delivering(self) -> None:
         """The host has stopped: what the wire delivers from now on is dropped (counted)."""
@@ -199,6 +245,7 @@ class CoSim:
         while True:
             stop = min(arm.next_event(), t_lim)
             arm.advance_to(stop)
+            self._t_now = stop
             released = self._release()
             if stop >= t_lim:
                 return limit_ns
@@ -224,6 +271,8 @@ class CoSim:
     def report(self) -> dict[str, Any]:
         return {"host_frames": self.host_frames, "late_host_frames": self.late_host_frames,
                 "frames_to_host": self.frames_to_host, "dropped_after_host_stop": self.bus.dropped_after_stop,
+                "dropped_host_bus_off": self.bus.dropped_bus_off, "host_frames_refused": dict(self.refused),
+                "host_bus_off": [[r.start_s, r.start_s + r.duration_s] for r in self._refusals if r.bus_off],
                 "undelivered_at_end": self.bus.pending, "mocap_frames": self.mocap_frames,
                 "pose_overflow": self.pose_overflow, "stalls": list(self.stalls_applied),
                 "tx_delay_s": self.timing.tx_delay_s, "tx_jitter_s": self.timing.tx_jitter_s}

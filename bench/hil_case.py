@@ -257,7 +257,7 @@ def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
     if cosim is not None:  # lock-step: every frame is counted on both sides, exactly
         unaccounted += abs(can["frames_tx"] - cosim["host_frames"])
         unaccounted += abs(cosim["frames_to_host"] - can["frames_rx"] - cosim["dropped_after_host_stop"]
-                           - cosim["undelivered_at_end"])
+                           - cosim["dropped_host_bus_off"] - cosim["undelivered_at_end"])
     else:  # real time: what the host sent reached the bench (its later frames the host no longer reads)
         unaccounted += abs(can["frames_tx"] - bench["bus"]["frames_from_bus"])
     rate = float(s["rate_hz"])

@@ -118,6 +118,14 @@ FAULT_TYPES: dict[str, FaultType] = {
                                help="motion-capture frames lost"),
     "mocap_latency": FaultType(MOCAP, {"latency_s": _nonneg(), "jitter_s": _nonneg(0.0)}, nodes="none",
                                help="motion-capture frames delivered later (uniform jitter 0..jitter_s)"),
+    "host_tx_failure": FaultType(HOST, {"probability": _prob(),
+                                        "mode": _choice("raise", "raise", "queue_full")}, nodes="none",
+                                 help="virtual time: each frame the host sends from start_s for duration_s "
+                                      "is refused with the probability (its bus send raises: raise = a "
+                                      "CanOperationError, queue_full = the transmit queue full, ENOBUFS)"),
+    "host_bus_off": FaultType(HOST, {}, nodes="none",
+                              help="virtual time: the host's CAN controller is bus-off from start_s for "
+                                   "duration_s: every send raises and nothing reaches the host"),
     "host_stall": FaultType(HOST, {}, nodes="none",
                             help="virtual time: the host is off its core from start_s for duration_s (frames "
                                  "wait in its buffers, its deadlines are met late)"),
@@ -322,7 +330,8 @@ def _parse_fault(c: _Checker, k: int, raw: Any) -> FaultSpec:
         allowed -= {"messages", "direction"}
     c.keys(f"{where} ({kind})", raw, allowed)
     if ft.layer == HOST and "duration_s" not in raw:
-        raise ConfigError(f"{c.source}: {where}.duration_s is missing: {kind} needs how long the host stalls")
+        raise ConfigError(f"{c.source}: {where}.duration_s is missing: {kind} acts on the host for a "
+                          "stated time (a number of seconds > 0)")
     if "start_s" not in raw:
         raise ConfigError(f"{c.source}: {where}.start_s is missing: expected a start time >= 0 s")
     start = c.number(f"{where}.start_s", raw["start_s"])

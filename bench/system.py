@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.runner import BenchRunner, EmulatedArm
-from bench.scenario import Scenario, load_scenario
+from bench.scenario import HOST, Scenario, load_scenario
 from dbc.protocol import load_protocol
 from host.app import HostApp
 from host.can_io import open_bus
@@ -372,13 +372,17 @@ def _write_bus_trace(path: Path, transmissions: list[Any]) -> None:
 
 def host_timing(sc: Scenario | None) -> Any:
     """The simulated host platform of a scenario: its [host] transmit delay and its host_stall faults."""
-    from bench.cosim import HostStall, HostTiming
+    from bench.cosim import HostRefusal, HostStall, HostTiming
 
     if sc is None:
         return HostTiming()
     stalls = tuple(HostStall(f.start_s, float(f.duration_s or 0.0))
                    for f in sc.faults if f.type == "host_stall")
-    return HostTiming(sc.host_tx_delay_s, sc.host_tx_jitter_s, stalls)
+    refusals = tuple(HostRefusal(f.start_s, float(f.duration_s or 0.0), bus_off=f.type == "host_bus_off",
+                                 probability=float(f.params.get("probability", 1.0)),
+                                 mode=str(f.params.get("mode", "raise")), index=f.index)
+                     for f in sc.faults if f.type in ("host_tx_failure", "host_bus_off"))
+    return HostTiming(sc.host_tx_delay_s, sc.host_tx_jitter_s, stalls, refusals)
 
 
 def _run_realtime(arm: ArmModel, sc: Scenario | None, folder: RunFolder,
@@ -387,8 +391,10 @@ def _run_realtime(arm: ArmModel, sc: Scenario | None, folder: RunFolder,
     """The host here on a real event loop, the bench in a child process on a ``unix:`` bus."""
     if keep_transmissions:
         raise UmarmError("keep_transmissions: only a virtual-time run sees the wire itself")
-    if sc is not None and any(f.type == "host_stall" for f in sc.faults):
-        raise UmarmError(f"{sc.name}: host_stall is a virtual-time fault (a real host stalls on its own)")
+    host_faults = sorted({f.type for f in sc.faults if f.layer == HOST}) if sc is not None else []
+    if host_faults:
+        raise UmarmError(f"{sc.name}: {', '.join(host_faults)} act(s) on the simulated host: a virtual-time "
+                         "fault (use --clock virtual; a real host stalls and meets its bus on its own)")
     proto = load_protocol()
     pose = PoseSource("udp://127.0.0.1:0")
     host_bus = None

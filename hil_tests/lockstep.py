@@ -47,6 +47,11 @@ class Case:
         return json.loads(Path(self.result.run.bench_report).read_text(encoding="utf-8"))
 
     @property
+    def events(self) -> str:
+        """The run's events.log (what the operator reads)."""
+        return (Path(self.result.run.run_dir) / "events.log").read_text(encoding="utf-8")
+
+    @property
     def transmissions(self) -> list[Any]:
         return self.result.run.transmissions
 
@@ -81,7 +86,9 @@ def frames_match_the_wire(case: Case) -> str:
     or, for a host off its core, the instant it was back);
     everything it sent is on the wire or counted lost by a fault. Returns a description for messages."""
     run_dir = case.figures["run_dir"]
-    delivered = [tx for tx in case.transmissions if tx.source != "host"]
+    bus_off = case.bench["cosim"]["host_bus_off"]  # the host's controller off the bus: it hears nothing
+    delivered = [tx for tx in case.transmissions
+                 if tx.source != "host" and not any(a <= tx.end < b for a, b in bus_off)]
     got = [f for f in case.frames if f.rx]
     stalls = [(st["at_s"], st["at_s"] + st["duration_s"]) for st in case.bench["cosim"]["stalls"]]
 

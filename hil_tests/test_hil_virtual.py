@@ -34,6 +34,7 @@ from hil_tests.lockstep import (
     node_states_at_end,
     run_cycle_deadline,
 )
+from host.supervision import SupervisionConfig
 from tools.bus_budget import frame_bits
 
 CASES = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
@@ -356,3 +357,31 @@ def test_host_stall_long_finds_every_node_safe(cases: CaseRunner) -> None:
     case = cases("host_stall_long")
     assert all(f"VALVE_{n:02d}" in case.summary["stop_cause"] for n in range(1, 25))
     assert set(node_states_at_end(case).values()) == {"SAFE"}
+
+
+def test_sporadic_transmit_refusals_are_lost_frames_not_a_stop(cases: CaseRunner) -> None:
+    """A full transmit queue now and then: the refused frames are counted on the host and on the bench,
+    the nodes absorb them as lost frames (E2E), and the run finishes with no node lost."""
+    case = cases("host_tx_sporadic")
+    refused = case.bench["cosim"]["host_frames_refused"]
+    assert set(refused) == {"queue_full"} and refused["queue_full"] > 0
+    assert case.summary["can"]["send_refused"] == refused["queue_full"]
+    assert case.summary["can"]["stop_frames_refused"] == []
+    assert "transmit  the bus refused" in case.events and "transmit  recovered" in case.events
+
+
+@pytest.mark.parametrize("name", ["host_tx_failure", "host_bus_off"])
+def test_a_bus_refusing_the_host_stops_it_in_three_cycles(cases: CaseRunner, name: str) -> None:
+    """Every frame refused from 1.5 s (a slot of the cycle grid): the host stops in the third cycle of
+    refusals (deployed tx_fail_after_cycles), knows its HOST_ESTOP and ENTER_SAFE did not go out, and every
+    node vents on its own watchdog (SAFE at the end)."""
+    case = cases(name)
+    after = SupervisionConfig().tx_fail_after_cycles
+    assert after == 3
+    assert case.summary["stop_at_s"] == pytest.approx(1.5 + (after - 1) / RATE_HZ, abs=1e-6)
+    assert case.summary["can"]["stop_frames_refused"] == ["HOST_ESTOP", "NMT ENTER_SAFE"]
+    assert "HOST_ESTOP NOT sent" in case.events
+    assert set(node_states_at_end(case).values()) == {"SAFE"}
+    bus_off = name == "host_bus_off"
+    assert (case.bench["cosim"]["dropped_host_bus_off"] > 0) is bus_off  # and every one counted
+    assert set(case.bench["cosim"]["host_frames_refused"]) == {"bus_off" if bus_off else "raise"}

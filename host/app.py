@@ -133,6 +133,8 @@ class HostApp:
         self._tick_cycle = 0  # cycle number of the current tick (a stop's first frames use it)
         # hold-others: pair r -> (time the loss was noticed, the pair's last two commands in Pa)
         self._isolated: dict[int, tuple[float, np.ndarray]] = {}
+        self._tx_fail_cycles = 0  # consecutive cycles in which the bus refused frames
+        self.stop_frames_refused: list[str] = []  # stop frames (HOST_ESTOP, NMT ENTER_SAFE) the bus refused
         self._rejoining: dict[int, tuple[float, np.ndarray]] = {}  # pair -> (rejoin time, targets then)
         self.stop_sequence: dict[str, Any] | None = None  # the balanced stop, for the summary
 
@@ -326,6 +328,9 @@ class HostApp:
                 out.p_cmd = self._isolate_lost_pairs(out.p_cmd, tick.t_s)
             io.send_cycle(out.p_cmd / 1e3, tick.cycle, self._host_us())
             compute_ns = self.sched.done()  # read-to-send: the time-critical part of the cycle
+            refused = self._transmit_verdict(io.take_send_errors())
+            if refused is not None:
+                return refused
             ctl.diagnose(out, meas)
             self.p_cmd_pa = out.p_cmd
             self.run_cycles += 1
@@ -335,6 +340,28 @@ class HostApp:
             self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
             if self.on_cycle is not None:
                 self.on_cycle(self)
+
+    def _transmit_verdict(self, refused: int) -> Stop | None:
+        """Count the cycles in a row whose frames the bus refused; stop after ``tx_fail_after_cycles``.
+
+        Why not at the first refusal: a full transmit queue drops a frame, which the nodes' E2E checks
+        absorb like any lost frame; a bus that refuses several cycles in a row (bus-off, a cable) leaves
+        the nodes without targets, so the run stops while their watchdogs still hold.
+        """
+        limit = self.cfg.supervision.tx_fail_after_cycles
+        if not refused:
+            if self._tx_fail_cycles:
+                self.log_event(f"transmit  recovered after {self._tx_fail_cycles} cycle(s) of refused frames")
+            self._tx_fail_cycles = 0
+            return None
+        self._tx_fail_cycles += 1
+        if self._tx_fail_cycles == 1:
+            self.log_event(f"transmit  the bus refused {refused} frame(s) ({self.io.last_send_error}); "
+                           f"stopping if it lasts {limit} cycles")
+        if self._tx_fail_cycles < limit:
+            return None
+        return Stop(f"transmit failed: the bus refused the host's frames in {self._tx_fail_cycles} cycles "
+                    f"in a row (last {self.io.last_send_error})", EstopReason.HOST_FAULT, EXIT_SAFE_STOP)
 
     def _isolate_lost_pairs(self, p_cmd: np.ndarray, t_s: float) -> np.ndarray:
         """hold-others: the pair of a lost node leaves the control loop. Both its muscles keep their last
@@ -442,15 +469,15 @@ class HostApp:
                     self.log_event(f"{self.sup.bus_fault_cause()}: e-stop at once, no balanced stop")
                 else:
                     await self._balanced_stop()
+            io.take_send_errors()
             if stop.reason is not None:
                 await io.estop_spaced(stop.reason)
-                self.log_event(f"HOST_ESTOP sent, reason {stop.reason.name}")
+                self.log_event(self._sent_or_refused(f"HOST_ESTOP sent, reason {stop.reason.name}"))
             safe_cycle = self.sched.next_cycle  # sent at once, ahead of that slot of the grid
             io.send_cycle(safe, safe_cycle, self._host_us())
             await io.nmt_spaced(NmtCommand.ENTER_SAFE, 0)
-            self.log_event(
-                f"NMT ENTER_SAFE sent to all nodes; safe targets {self.cfg.controller.safe_kpa:g} kPa"
-            )
+            self.log_event(self._sent_or_refused(
+                f"NMT ENTER_SAFE sent to all nodes; safe targets {self.cfg.controller.safe_kpa:g} kPa"))
             # Let the nodes answer for a few more cycles so the trace shows them entering SAFE.
             t_end = self.now() + SAFE_ANSWER_S
             while self.now() < t_end:
@@ -463,6 +490,15 @@ class HostApp:
             self.log_event(
                 f"safe stop could not reach the bus: {type(exc).__name__}: {exc}; node watchdogs will vent"
             )
+
+    def _sent_or_refused(self, sent: str) -> str:
+        """The log line of a stop frame: as sent, or -- the bus refused it -- that it may not have arrived
+        and the nodes' watchdogs are what vents them."""
+        if not self.io.take_send_errors():
+            return sent
+        self.stop_frames_refused.append(sent.split(" sent", 1)[0])
+        return (f"{sent.split(' sent', 1)[0]} NOT sent: the bus refused it ({self.io.last_send_error}); "
+                "it may not have reached the nodes, their watchdogs vent them")
 
     async def _balanced_stop(self) -> None:
         """Before the e-stop (which vents every node that hears it): hold each pair with a lost node at
@@ -559,6 +595,8 @@ class HostApp:
                 "rejected": self.io.rejected_by_reason(),
                 "foreign_host_frames": self.io.foreign_host_frames,
                 "own_echoes": self.io.own_echoes,
+                "send_refused": self.io.send_errors,  # frames the bus refused (send raised)
+                "stop_frames_refused": list(self.stop_frames_refused),  # e-stop / ENTER_SAFE not sent
             },
             "pose": self.pose.stats() if self.pose is not None else None,
             "nodes": self.sup.table(),

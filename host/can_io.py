@@ -136,7 +136,9 @@ class TxRx:
         self._frames_lost = 0  # rx.frames_lost already handed to the supervisor
         self.frames_rx = 0
         self.frames_tx = 0
-        self.send_errors = 0
+        self.send_errors = 0  # frames the bus refused (send raised), over the run
+        self.last_send_error = ""  # the latest refusal: frame ID and python-can's message
+        self._send_errors_taken = 0
         self.foreign_host_frames = 0  # HOST_* frames from another sender: a second host on the bus
         self.own_echoes = 0  # our own frames handed back by the transport (udp_multicast loops them)
         self._recent_tx: deque[tuple[int, bytes]] = deque(maxlen=64)
@@ -247,15 +249,22 @@ class TxRx:
         try:
             self.bus.send(msg)
         except can.CanError as exc:
+            # Counted, not raised: one refused frame is a lost frame; the app decides from how many
+            # cycles in a row refuse frames (SupervisionConfig.tx_fail_after_cycles).
             self.send_errors += 1
-            if self.send_errors == 1 or self.send_errors % 1000 == 0:
-                raise BusError(f"cannot send {msg.arbitration_id:#05x} on the bus: {exc}") from None
+            self.last_send_error = f"{msg.arbitration_id:#05x}: {type(exc).__name__}: {exc}"
             return
         self.frames_tx += 1
         self._recent_tx.append((msg.arbitration_id, bytes(msg.data)))
         if self.trace is not None:
             msg.timestamp = self.clock()  # after the send: a transport may stamp the frame itself
             self.trace(msg)
+
+    def take_send_errors(self) -> int:
+        """Frames the bus refused since the last call."""
+        n = self.send_errors - self._send_errors_taken
+        self._send_errors_taken = self.send_errors
+        return n
 
     def send_cycle(self, pressures_kpa: object, cycle: int, host_time_us: int) -> None:
         """The 5 HOST_TARGETS frames, then HOST_SYNC (nodes answer SYNC with their status)."""

@@ -47,7 +47,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
     ctl = parse_controller(top.sub("controller"))
     s = top.sub("supervision")
     s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s",
-                      "node_vent_s", "stop_ramp_s", "bus_fault_fraction"])
+                      "node_vent_s", "stop_ramp_s", "bus_fault_fraction", "tx_fail_after_cycles"])
     d = SupervisionConfig()
     nodes_raw = s.table.get("nodes", "all")
     if nodes_raw == "all":
@@ -73,6 +73,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
         node_vent_s=s.number("node_vent_s", d.node_vent_s, lo=0.0, hi=10.0),
         stop_ramp_s=s.number("stop_ramp_s", d.stop_ramp_s, lo=0.0, hi=10.0),
         bus_fault_fraction=s.number("bus_fault_fraction", d.bus_fault_fraction, lo=0.0, hi=1.0),
+        tx_fail_after_cycles=s.integer("tx_fail_after_cycles", d.tx_fail_after_cycles, lo=1, hi=1000),
     )
     pose = top.sub("pose")
     pose.reject_unknown(["timeout_s", "startup_timeout_s"])

@@ -35,6 +35,11 @@ class SupervisionConfig:
     # because HOST_ESTOP (ID 0x000) is the one frame that still wins arbitration against a flood and
     # every node it cannot reach vents on its own watchdog at the same time, so the pairs stay balanced.
     bus_fault_fraction: float = 0.5
+    # The bus refusing the host's frames (python-can's send raising: a full transmit queue, ENOBUFS, the
+    # controller bus-off) in this many consecutive cycles stops the run. A single refused frame is a
+    # lost frame, which the nodes' E2E checks absorb; 3 cycles (20 ms at 150 Hz) stays well inside the
+    # nodes' 50 ms watchdog hold, so the stop still starts before any node acts on its own.
+    tx_fail_after_cycles: int = 3
 
 
 @dataclass(frozen=True)

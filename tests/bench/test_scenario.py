@@ -35,10 +35,14 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 
 def test_shipped_examples_load_and_cover_every_fault_type() -> None:
+    """Every fault type has a shipped scenario: the bench's examples, or (for the faults of the simulated
+    host, which need the host) the HIL cases."""
     paths = example_scenarios()
     assert paths
     seen = {f.type for p in paths for f in load_scenario(p).faults}
-    assert seen == set(FAULT_TYPES)
+    hil = {f.type for p in sorted((paths[0].parent / "hil").glob("*.toml")) for f in load_scenario(p).faults}
+    assert seen | hil == set(FAULT_TYPES)
+    assert {t for t in hil - seen if FAULT_TYPES[t].layer != "host"} == set()
 
 
 def test_good_file_parses_with_defaults(tmp_path: Path) -> None:
