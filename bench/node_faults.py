@@ -13,15 +13,20 @@ exactly what it did.
 - ``node_reboot``: powered off for the fault's duration, then powered on: it returns in BOOT.
 - ``stuck_valve``: the spool freezes where it is. ``sensor_bias`` / ``sensor_drift``: the sensor reads
   ``bias_kpa`` / ``rate_kpa_s * (t - start_s)`` high (negative values read low).
+- ``leak``: the chamber vents through a leak orifice of ``conductance_l_s_bar``. ``supply_drop``: the
+  supply pressure at the nodes' valves (all nodes unless ``nodes`` names some) falls to ``supply_kpa``.
 """
 
 from __future__ import annotations
+
+import math
 
 import can
 
 from bench.can_faults import FaultLog
 from bench.node_hooks import NodeFaultHooks
 from bench.scenario import FaultSpec
+from dbc.names import N_NODES
 
 ISOLATING = ("node_dropout", "bus_off")
 
@@ -35,6 +40,8 @@ class NodeFaults:
         self.off: set[int] = set()
         self.stuck: set[int] = set()
         self.offset: dict[int, float] = {}
+        self.leak: dict[int, float] = {}  # node -> leak conductance, dm^3/(s bar)
+        self.supply: dict[int, float] = {}  # node -> supply gauge pressure, kPa (absent = nominal)
         self._was_active: set[int] = set()
 
     def update(self, t: float) -> list[tuple[can.Message, str]]:
@@ -43,6 +50,8 @@ class NodeFaults:
         off: set[int] = set()
         stuck: set[int] = set()
         offset: dict[int, float] = {}
+        leak: dict[int, float] = {}
+        supply: dict[int, float] = {}
         errors: list[tuple[can.Message, str]] = []
         for spec in self.specs:
             active = spec.active(t)
@@ -69,6 +78,12 @@ class NodeFaults:
                          else spec.params["rate_kpa_s"] * (t - spec.start_s))
                 for nn in nodes:
                     offset[nn] = offset.get(nn, 0.0) + float(value)
+            elif spec.type == "leak":  # parallel leaks add their conductances
+                for nn in nodes:
+                    leak[nn] = leak.get(nn, 0.0) + float(spec.params["conductance_l_s_bar"])
+            elif spec.type == "supply_drop":  # the lowest supply wins
+                for nn in nodes or range(1, N_NODES + 1):
+                    supply[nn] = min(supply.get(nn, math.inf), float(spec.params["supply_kpa"]))
         h = self.hooks
         for nn in sorted(self.off - off):
             h.power_on(nn)
@@ -81,5 +96,12 @@ class NodeFaults:
         for nn in sorted(set(offset) | set(self.offset)):
             if offset.get(nn, 0.0) != self.offset.get(nn, 0.0):
                 h.set_sensor_offset(nn, offset.get(nn, 0.0))
+        for nn in sorted(set(leak) | set(self.leak)):
+            if leak.get(nn, 0.0) != self.leak.get(nn, 0.0):
+                h.set_leak(nn, leak.get(nn, 0.0))
+        for nn in sorted(set(supply) | set(self.supply)):
+            if supply.get(nn) != self.supply.get(nn):
+                h.set_supply_kpa(nn, supply.get(nn))
         self.isolated, self.off, self.stuck, self.offset = isolated, off, stuck, offset
+        self.leak, self.supply = leak, supply
         return errors

@@ -41,6 +41,12 @@ class NodeFaultHooks(Protocol):
     def set_sensor_offset(self, nn: int, offset_kpa: float) -> None:
         """Total extra offset on node ``nn``'s pressure sensor (0 = healthy)."""
 
+    def set_leak(self, nn: int, conductance_l_s_bar: float) -> None:
+        """Node ``nn``'s chamber leaks to atmosphere through this sonic conductance (0 = tight)."""
+
+    def set_supply_kpa(self, nn: int, kpa: float | None) -> None:
+        """Node ``nn``'s supply gauge pressure (None = the nominal supply)."""
+
 
 class BankHooks:
     """``NodeFaultHooks`` on a NodeBank, plus the bank's frame paths (which honour isolation)."""
@@ -62,6 +68,12 @@ class BankHooks:
 
     def set_sensor_offset(self, nn: int, offset_kpa: float) -> None:
         self.bank.inject_sensor_fault(nn, rail_fraction=None, offset_kpa=float(offset_kpa))
+
+    def set_leak(self, nn: int, conductance_l_s_bar: float) -> None:
+        self.bank.inject_leak(nn, conductance_l_s_bar)
+
+    def set_supply_kpa(self, nn: int, kpa: float | None) -> None:
+        self.bank.set_supply_kpa(self.bank.cfg.supply.pressure_kpa if kpa is None else kpa, nn)
 
     def receive(self, msg: can.Message) -> None:
         self.bank.receive(msg)

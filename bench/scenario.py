@@ -114,6 +114,15 @@ FAULT_TYPES: dict[str, FaultType] = {
     "sensor_drift": FaultType(NODE, {"rate_kpa_s": Param(float, REQUIRED, lambda v: abs(v) <= 1000.0,
                                                          "a number of kPa/s within +-1000")},
                               nodes="required", help="sensor offset growing at rate_kpa_s from start_s"),
+    "leak": FaultType(NODE, {"conductance_l_s_bar": Param(float, REQUIRED, lambda v: 0.0 < v <= 1.0,
+                                                          "a sonic conductance in (0, 1] dm^3/(s bar)")},
+                      nodes="required",
+                      help="the chamber leaks to atmosphere through an orifice of this conductance "
+                           "(ISO 6358, b = 0.5): a cracked tube or a loose fitting"),
+    "supply_drop": FaultType(NODE, {"supply_kpa": Param(float, REQUIRED, lambda v: 0.0 <= v <= 1000.0,
+                                                        "a gauge pressure 0..1000 kPa")},
+                             help="the supply pressure at the nodes' valves (default all nodes) falls to "
+                                  "supply_kpa: a compressor or regulator failing, a kinked supply line"),
     "mocap_dropout": FaultType(MOCAP, {"probability": _prob()}, nodes="none",
                                help="motion-capture frames lost"),
     "mocap_latency": FaultType(MOCAP, {"latency_s": _nonneg(), "jitter_s": _nonneg(0.0)}, nodes="none",

@@ -385,3 +385,13 @@ def test_a_bus_refusing_the_host_stops_it_in_three_cycles(cases: CaseRunner, nam
     bus_off = name == "host_bus_off"
     assert (case.bench["cosim"]["dropped_host_bus_off"] > 0) is bus_off  # and every one counted
     assert set(case.bench["cosim"]["host_frames_refused"]) == {"bus_off" if bus_off else "raise"}
+
+
+def test_a_leak_is_made_up_or_flagged_and_stopped(cases: CaseRunner) -> None:
+    """A leak smaller than the valve is made up by the node's regulator (the posture holds); one larger
+    than the valve leaves the chamber short of its target: SUPPLY_LOW 0.5 s later, and the stop."""
+    small, large = cases("leak_small"), cases("leak_large")
+    assert small.figures["tip_rmse_mm"] < 10.0 and small.summary["node_faults"]["degraded"] == []
+    assert {"fault": "faults[0] leak", "event": "start"}.items() <= large.bench["faults"]["events"][0].items()
+    assert large.figures["max_chamber_kpa"][9] < 200.0  # a leak only lowers the pressure
+    assert "SUPPLY_LOW" in large.summary["nodes"][9]["faults"]

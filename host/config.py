@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dbc.names import N_NODES
+from dbc.names import N_NODES, FaultFlag
 from host.controller.config import ControllerConfig, parse_controller
 from host.fields import Fields, read_toml
 from host.supervision import POLICIES, SupervisionConfig
@@ -41,13 +41,23 @@ def load_host_config(path: str | Path | None) -> HostConfig:
     return parse_host_config(read_toml(path, "host config"), str(path))
 
 
+def _stop_flags(s: Fields, default: tuple[str, ...]) -> tuple[str, ...]:
+    """[supervision] stop_on_flags: fault flag names of the DBC's value table (an empty array: none)."""
+    raw = s.table.get("stop_on_flags", list(default))
+    names = [f.name for f in FaultFlag]
+    if not isinstance(raw, list) or not all(isinstance(v, str) and v in names for v in raw):
+        raise s.fail("stop_on_flags", raw, f"an array of fault flag names from {', '.join(names)}")
+    return tuple(raw)
+
+
 def parse_host_config(table: dict, source: str) -> HostConfig:
     top = Fields(table, source)
     top.reject_unknown(["controller", "supervision", "pose", "timing", "logging"])
     ctl = parse_controller(top.sub("controller"))
     s = top.sub("supervision")
     s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s",
-                      "node_vent_s", "stop_ramp_s", "bus_fault_fraction", "tx_fail_after_cycles"])
+                      "node_vent_s", "stop_ramp_s", "bus_fault_fraction", "tx_fail_after_cycles",
+                      "stop_on_flags"])
     d = SupervisionConfig()
     nodes_raw = s.table.get("nodes", "all")
     if nodes_raw == "all":
@@ -74,6 +84,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
         stop_ramp_s=s.number("stop_ramp_s", d.stop_ramp_s, lo=0.0, hi=10.0),
         bus_fault_fraction=s.number("bus_fault_fraction", d.bus_fault_fraction, lo=0.0, hi=1.0),
         tx_fail_after_cycles=s.integer("tx_fail_after_cycles", d.tx_fail_after_cycles, lo=1, hi=1000),
+        stop_on_flags=_stop_flags(s, d.stop_on_flags),
     )
     pose = top.sub("pose")
     pose.reject_unknown(["timeout_s", "startup_timeout_s"])

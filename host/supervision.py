@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dbc.names import N_NODES, EstopReason, NodeState, describe_flags, emcy_code_name, fault_names
+from dbc.names import N_NODES, EstopReason, FaultFlag, NodeState, describe_flags, emcy_code_name, fault_names
 
 POLICIES = ("hold-others", "go-safe")
 
@@ -40,6 +40,11 @@ class SupervisionConfig:
     # lost frame, which the nodes' E2E checks absorb; 3 cycles (20 ms at 150 Hz) stays well inside the
     # nodes' 50 ms watchdog hold, so the stop still starts before any node acts on its own.
     tx_fail_after_cycles: int = 3
+    # Fault flags that make a node "faulted" for the policy although the node itself stays OPERATIONAL.
+    # SUPPLY_LOW: the node's fill valve has been saturated for 0.5 s short of its target (a supply drop,
+    # a leak bigger than the valve): its muscle no longer follows its command, so its pair's joint is
+    # out of control (measured: a 0.8 dm^3/(s bar) leak on one chamber left the tip 200 mm off).
+    stop_on_flags: tuple[str, ...] = ("SUPPLY_LOW",)
 
 
 @dataclass(frozen=True)
@@ -74,6 +79,9 @@ class NodeSupervisor:
         self.state = np.full(n, -1, np.int64)  # -1: never heard
         self.fault = np.zeros(n, bool)
         self.fault_flags = np.zeros(n, np.int64)
+        self._stop_flags = 0
+        for name in config.stop_on_flags:
+            self._stop_flags |= int(FaultFlag[name])
         self.pressure_pa = np.full(n, np.nan)
         self.valve_cmd = np.zeros(n)
         self.status_frames = np.zeros(n, np.int64)
@@ -207,6 +215,7 @@ class NodeSupervisor:
             | (self.state == NodeState.FAULT)
             | (self.state == NodeState.SAFE)
             | (self.e2e_errors >= self.cfg.max_e2e_errors)
+            | ((self.fault_flags & self._stop_flags) != 0)
         )
         if self.bus_fault():
             return Verdict(True, EstopReason.COMM_LOSS, self.bus_fault_cause())

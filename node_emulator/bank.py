@@ -213,6 +213,13 @@ class NodeBank:
         """Freeze (or free) node ``nn``'s valve spool where it is."""
         self.hardware.valve.stuck[self.node(nn).i] = bool(stuck)
 
+    def inject_leak(self, nn: int, conductance_l_s_bar: float) -> None:
+        """Node ``nn``'s chamber leaks to atmosphere through this sonic conductance, dm^3/(s bar)."""
+        if not math.isfinite(conductance_l_s_bar) or conductance_l_s_bar < 0:
+            raise BenchError(f"leak conductance must be a finite number >= 0 dm^3/(s bar), "
+                             f"got {conductance_l_s_bar!r}")
+        self.hardware.set_leak(self.node(nn).i, conductance_l_s_bar)
+
     def set_supply_kpa(self, kpa: float, nn: int | None = None) -> None:
         """Change the supply gauge pressure of one node (or of all with ``nn=None``)."""
         if not np.isfinite(kpa) or kpa < 0:

@@ -21,12 +21,13 @@ from host.model.jit import compiled
 from node_emulator.clock import NodeClocks
 from node_emulator.config import NodeConfig
 from node_emulator.fault_bits import OVERPRESSURE, SENSOR_FAULT, SUPPLY_LOW, VALVE_FAULT
-from node_emulator.orifice import mass_flow
+from node_emulator.orifice import Orifices, conductance_si, mass_flow
 from node_emulator.regulator import CLOSED, FlowSchedule, RegulatorBank
 from node_emulator.sensor import SensorBank
 from node_emulator.valve import ValveBank
 
 SCHEDULE_STEP_KPA = 2.0  # pressure grid of the flow-linearisation tables
+LEAK_CRITICAL_RATIO = 0.5  # b of a leak path (a crack or a loose fitting: a short, sharp-edged passage)
 
 
 def _kernel() -> ModuleType | None:
@@ -51,6 +52,10 @@ class NodeHardware:
         self.p_atm_pa = cfg.supply.atmosphere_kpa_abs * 1e3
         self.temperature_k = cfg.supply.temperature_k
         self.supply_gauge_pa = np.full(n, cfg.supply.pressure_kpa * 1e3)  # bench may lower it per node
+        # Bench-injected leaks (a cracked tube or fitting): an orifice from the chamber to atmosphere per
+        # node, sonic conductance in dm^3/(s bar) (0 = tight), ISO 6358 like the valve's own orifices.
+        self.leak_c_l_s_bar = np.zeros(n)
+        self._leak: Orifices | None = None
         self.sensor = SensorBank(cfg.sensor, n)
         self.valve = ValveBank(col("fill_conductance_l_s_bar"), col("exhaust_conductance_l_s_bar"),
                                col("critical_ratio"), col("valve_time_constant_s"), h, self.temperature_k)
@@ -98,14 +103,27 @@ class NodeHardware:
             return np.zeros(self.n)
         kernel = _kernel()
         if kernel is not None:
-            return self._advance_compiled(kernel, t, dt, p_gauge)
-        self.regulator.refresh_schedule(self.sensor.measured_kpa)
-        fill_open, exhaust_open = self._ticks_numpy(t, t + dt, p_gauge * 1e-3)
-        # Flow is linear in each side's opening at the held pressure.
-        fill, exhaust = self.valve.unit_flows(p_gauge + self.p_atm_pa, self.supply_gauge_pa + self.p_atm_pa,
-                                              self.p_atm_pa)
-        self._monitor(dt)
-        return (fill * fill_open - exhaust * exhaust_open) / dt
+            mdot = self._advance_compiled(kernel, t, dt, p_gauge)
+        else:
+            self.regulator.refresh_schedule(self.sensor.measured_kpa)
+            fill_open, exhaust_open = self._ticks_numpy(t, t + dt, p_gauge * 1e-3)
+            # Flow is linear in each side's opening at the held pressure.
+            fill, exhaust = self.valve.unit_flows(p_gauge + self.p_atm_pa,
+                                                  self.supply_gauge_pa + self.p_atm_pa, self.p_atm_pa)
+            self._monitor(dt)
+            mdot = (fill * fill_open - exhaust * exhaust_open) / dt
+        if self._leak is not None:  # the leak drains the chamber whatever the valve does
+            mdot -= self._leak.mass_flow(p_gauge + self.p_atm_pa, np.full(self.n, self.p_atm_pa))
+        return mdot
+
+    def set_leak(self, i: int, conductance_l_s_bar: float) -> None:
+        """Bench fault injection: node index ``i``'s chamber leaks through this conductance (0 = tight)."""
+        self.leak_c_l_s_bar[i] = float(conductance_l_s_bar)
+        if not self.leak_c_l_s_bar.any():
+            self._leak = None
+            return
+        self._leak = Orifices(conductance_si(self.leak_c_l_s_bar), np.full(self.n, LEAK_CRITICAL_RATIO),
+                              self.temperature_k)
 
     def _advance_compiled(self, kernel: ModuleType, t: float, dt: float, p_gauge: np.ndarray) -> np.ndarray:
         """``advance`` through the compiled loops (hardware_kernel.py): the same steps, state in place."""
