@@ -19,6 +19,10 @@ the faults, the task the host runs meanwhile and the verdicts -- and ``umarm hil
     detect_cycles_max = 4
     lost_nodes = [7]               # exactly the nodes the host marked lost
     node_faults = ["lost VALVE_07"]  # exactly the host's node-fault lines (summary node_faults.degraded)
+    residual_faults = ["VALVE_03 sensor bias"]  # the residual monitor's findings, in order: each line
+                                   # contains its string (summary residuals.faults[].cause); [] = none
+    residual_detect_cycles_min = 5 # cycles from faults[detect_fault] starting to the first finding
+    residual_detect_cycles_max = 30
     tip_rmse_mm_max = 15.0
     deadline_misses = 0
     limit_violations = 0           # checked in every case unless given (no pressure beyond its limits)
@@ -48,8 +52,8 @@ from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
 
 KEYS = ("exit_code", "stop_cause", "estop_reason", "rate_hz", "cycles", "deadline_misses", "loop_rate_hz",
         "supervision_lost_after_cycles", "detections", "max_chamber_kpa", "limit_violations",
-        "frames_unaccounted", "faults", "node_faults", "tip_rmse_mm", "trace_sha256", "sim_time_s",
-        "wall_time_s", "run_dir", "expectations")
+        "frames_unaccounted", "faults", "node_faults", "residuals", "tip_rmse_mm", "trace_sha256",
+        "sim_time_s", "wall_time_s", "run_dir", "expectations")
 DEFAULT_TASK = {"task": {"name": "hil-hold"}, "trajectory": {"kind": "hold", "duration_s": 4.0}}
 ALWAYS = {"limit_violations": 0, "frames_unaccounted": 0}  # safety invariants of every case
 
@@ -71,6 +75,8 @@ _EXPECT: dict[str, tuple[type, ...]] = {
     "detect_cycles_min": (int, float), "detect_cycles_max": (int, float), "detect_fault": (int,),
     "lost_nodes": (list,), "tip_rmse_mm_max": (int, float), "deadline_misses": (int,),
     "limit_violations": (int,), "frames_unaccounted": (int,), "node_faults": (list,),
+    "residual_faults": (list,), "residual_detect_cycles_min": (int, float),
+    "residual_detect_cycles_max": (int, float),
 }
 
 
@@ -104,6 +110,8 @@ def parse_case(sc: Scenario, source: str) -> HilCase:
             raise exp.fail(key, value, " or ".join(k.__name__ for k in kinds))
         if key == "lost_nodes" and not all(isinstance(n, int) and 1 <= n <= 24 for n in value):
             raise exp.fail(key, value, "a list of node numbers 1..24")
+        if key == "residual_faults" and not all(isinstance(n, str) for n in value):
+            raise exp.fail(key, value, "a list of strings, one per finding of the residual monitor")
         if key == "node_faults" and not all(isinstance(n, str) for n in value):
             raise exp.fail(key, value, "a list of the host's node-fault lines (summary node_faults.degraded)")
         if key == "estop_reason" and value not in ("none", "UNSPECIFIED", "OPERATOR", "SUPERVISION",
@@ -111,7 +119,7 @@ def parse_case(sc: Scenario, source: str) -> HilCase:
             raise exp.fail(key, value, "an EstopReason name or \"none\"")
         expect[key] = value
     detect_fault = int(expect.pop("detect_fault", 0))
-    if ("detect_cycles_min" in expect or "detect_cycles_max" in expect) and not (
+    if any(k.startswith(("detect_cycles", "residual_detect")) for k in expect) and not (
             0 <= detect_fault < len(sc.faults)):
         raise ConfigError(f"{source}: expect.detect_fault = {detect_fault}: the scenario has "
                           f"{len(sc.faults)} fault(s) to detect")
@@ -160,6 +168,18 @@ def detections(sc: Scenario, summary: dict[str, Any], rate_hz: float) -> list[di
     return out
 
 
+def residual_figures(sc: Scenario, case: HilCase, summary: dict[str, Any], rate_hz: float) -> dict[str, Any]:
+    """The residual monitor's findings and how long after faults[detect_fault] started the first came
+    (cycles; None without a finding or a fault)."""
+    res = summary.get("residuals") or {"enabled": False}
+    faults = list(res.get("faults", []))
+    cycles = None
+    if faults and sc.faults and 0 <= case.detect_fault < len(sc.faults):
+        cycles = round((faults[0]["t_s"] - sc.faults[case.detect_fault].start_s) * rate_hz, 3)
+    return {"enabled": bool(res.get("enabled")), "faults": faults, "detect_cycles": cycles,
+            "peak_kpa": res.get("peak_kpa")}
+
+
 def check(case: HilCase, figures: dict[str, Any]) -> list[dict[str, Any]]:
     """Each expectation with the figure it was checked on and ``ok``."""
     out = []
@@ -174,6 +194,12 @@ def check(case: HilCase, figures: dict[str, Any]) -> list[dict[str, Any]]:
         elif key in ("detect_cycles_min", "detect_cycles_max"):
             got = det.get("detect_cycles")
             ok = got is not None and (got >= want if key.endswith("min") else got <= want)
+        elif key in ("residual_detect_cycles_min", "residual_detect_cycles_max"):
+            got = figures["residuals"]["detect_cycles"]
+            ok = got is not None and (got >= want if key.endswith("min") else got <= want)
+        elif key == "residual_faults":
+            got = [f["cause"] for f in figures["residuals"]["faults"]]
+            ok = len(got) == len(want) and all(w in g for w, g in zip(want, got, strict=True))
         elif key in ("lost_nodes", "node_faults"):
             got = figures[key]
             ok = sorted(got) == sorted(want)
@@ -278,6 +304,7 @@ def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
         "frames_unaccounted": unaccounted,
         "faults": bench["faults"]["counts"],
         "node_faults": s["node_faults"]["degraded"],
+        "residuals": residual_figures(sc, case, s, rate),
         "tip_rmse_mm": s["metrics"]["tip_rmse_mm"],
         "trace_sha256": trace_digest(res.trace),
         "sim_time_s": bench["sim_time_s"],

@@ -47,6 +47,7 @@ from host.logging.summary import write_summary
 from host.metrics import RunMetrics
 from host.model.arm import ArmModel
 from host.pose_source import PoseSource
+from host.residuals import ResidualFault, ResidualMonitor
 from host.scheduler import Scheduler, Tick
 from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
 from host.supervision import NodeSupervisor, node_fault_report, state_name
@@ -112,6 +113,10 @@ class HostApp:
         if pose is not None:
             pose.clock = self.now
         self.controller = None if listen_only else Controller(arm, task, cfg.controller, rate_hz)
+        # model-based fault detection (host.residuals): the pose and the model check the measured pressures
+        self.residuals = (ResidualMonitor(arm, cfg.residuals, 1.0 / rate_hz, cfg.controller.gravity)
+                          if cfg.residuals.enabled and not listen_only else None)
+        self._suspect_pairs: set[int] = set()  # pairs the residual monitor took out of the loop (isolate)
         self.sched = Scheduler(rate_hz, spin_s=cfg.spin_s)
         self.metrics = RunMetrics(scored_from_s=task.scored_from_s)
         self._first_cycle_s = self._last_cycle_s = 0.0  # host time of the first and last control cycle
@@ -131,8 +136,9 @@ class HostApp:
         self.run_cycles = 0
         self.step_ns: list[int] = []  # controller step alone (IK + IC + PID), per cycle
         self._tick_cycle = 0  # cycle number of the current tick (a stop's first frames use it)
-        # hold-others: pair r -> (time the loss was noticed, the pair's last two commands in Pa)
-        self._isolated: dict[int, tuple[float, np.ndarray]] = {}
+        # hold-others (a lost node) or residual isolate: pair r -> (time it was taken out, the pair's last
+        # two commands in Pa, how long they are held before the ramp)
+        self._isolated: dict[int, tuple[float, np.ndarray, float]] = {}
         self._rejoining: dict[int, tuple[float, np.ndarray]] = {}  # pair -> (rejoin time, targets then)
         self.stop_sequence: dict[str, Any] | None = None  # the balanced stop, for the summary
 
@@ -315,6 +321,10 @@ class HostApp:
             if tick.t_s >= duration:
                 return Stop(f"task {self.task.name!r} finished after {duration:g} s", None, EXIT_OK)
             meas = self._measurement()
+            if self.residuals is not None:
+                stop = self._check_residuals(meas)
+                if stop is not None:
+                    return stop
             t_step = cpu() if cpu is not None else 0
             try:
                 out = ctl.step(meas, tick.t_s)
@@ -322,7 +332,7 @@ class HostApp:
                 return Stop(f"controller fault: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP)
             if cpu is not None:
                 self.step_ns.append(cpu() - t_step)
-            if self.cfg.supervision.policy == "hold-others":
+            if self.cfg.supervision.policy == "hold-others" or self._suspect_pairs:
                 out.p_cmd = self._isolate_lost_pairs(out.p_cmd, tick.t_s)
             io.send_cycle(out.p_cmd / 1e3, tick.cycle, self._host_us())
             compute_ns = self.sched.done()  # read-to-send: the time-critical part of the cycle
@@ -336,6 +346,31 @@ class HostApp:
             if self.on_cycle is not None:
                 self.on_cycle(self)
 
+    def _check_residuals(self, meas: Measurement) -> Stop | None:
+        """The residual monitor's cycle, on the measured pose and the pressures as the nodes reported them
+        (never the hold-others fallback: a stale node is not judged). A pair it finds faulty is logged
+        and, by ``[residuals] policy``, stops the arm or leaves the loop (vented over ``stop_ramp_s``,
+        like a lost node's pair under hold-others, and never rejoins: a sensor does not heal)."""
+        assert self.residuals is not None
+        sup = self.sup
+        usable = sup.usable() & sup.required & (sup.state == NodeState.OPERATIONAL)
+        found = self.residuals.update(self.now(), meas.q, sup.pressure_pa, self.p_cmd_pa, usable)
+        for f in found:
+            self._log_residual(f)
+        if found and self.cfg.residuals.policy == "stop":
+            causes = "; ".join(f.cause for f in found)
+            return Stop(f"residual fault: {causes}", EstopReason.SUPERVISION, EXIT_SAFE_STOP)
+        for f in found:
+            self._suspect_pairs.add(f.pair)
+            lead, trail = f.nodes
+            self.log_event(f"isolate   pair {f.pair}: VALVE_{lead:02d}/VALVE_{trail:02d} out of the loop, "
+                           f"vented over {self.cfg.supervision.stop_ramp_s:g} s (residual policy isolate)")
+        return None
+
+    def _log_residual(self, f: ResidualFault) -> None:
+        self.log_event(f"residual  pair {f.pair}: {f.cause}; decided {f.onset_cycles} cycles after the "
+                       f"residual exceeded the allowance")
+
     def _isolate_lost_pairs(self, p_cmd: np.ndarray, t_s: float) -> np.ndarray:
         """hold-others: the pair of a lost node leaves the control loop. Both its muscles keep their last
         commands for ``node_vent_s`` (the lost muscle may hold that long before its watchdog vents it),
@@ -345,28 +380,32 @@ class HostApp:
         assert self.controller is not None
         ctl, sup, sc = self.controller, self.sup, self.cfg.supervision
         lost = sup.lost & sup.required
-        if not lost.any() and not self._isolated and not self._rejoining:
+        if not lost.any() and not self._isolated and not self._rejoining and not self._suspect_pairs:
             return p_cmd  # the common case: every pair in the loop, nothing to hold or blend
         lost_pairs = pair_mask(lost)[0::2]
         last = np.where(np.isnan(self.p_cmd_pa), ctl.p_safe, self.p_cmd_pa)
         for r in np.flatnonzero(lost_pairs):
             if int(r) not in self._isolated:
                 self._rejoining.pop(int(r), None)
-                self._isolated[int(r)] = (t_s, last[2 * r:2 * r + 2].copy())
+                self._isolated[int(r)] = (t_s, last[2 * r:2 * r + 2].copy(), sc.node_vent_s)
                 self.log_event(f"isolate   pair {r}: VALVE_{2 * r + 1:02d}/VALVE_{2 * r + 2:02d} held "
                                f"{sc.node_vent_s:g} s, then vented over {sc.stop_ramp_s:g} s")
+        for r in sorted(self._suspect_pairs - set(self._isolated)):  # reachable nodes: vented at once
+            self._rejoining.pop(r, None)
+            self._isolated[r] = (t_s, last[2 * r:2 * r + 2].copy(), 0.0)
         for r in list(self._isolated):
             k = slice(2 * r, 2 * r + 2)
-            if not lost_pairs[r] and (sup.state[k] == NodeState.OPERATIONAL).all():
+            if (r not in self._suspect_pairs and not lost_pairs[r]
+                    and (sup.state[k] == NodeState.OPERATIONAL).all()):
                 del self._isolated[r]
                 self._rejoining[r] = (t_s, self.p_cmd_pa[k].copy())
                 self.log_event(f"rejoin    pair {r}: both nodes OPERATIONAL again")
         if not self._isolated and not self._rejoining:
             return p_cmd
         p = p_cmd.copy()
-        for r, (t0, p_last) in self._isolated.items():
+        for r, (t0, p_last, vent_s) in self._isolated.items():
             k = slice(2 * r, 2 * r + 2)
-            p[k] = balanced_targets(p_last, ctl.p_safe[k], np.ones(2, bool), t_s - t0, sc.node_vent_s,
+            p[k] = balanced_targets(p_last, ctl.p_safe[k], np.ones(2, bool), t_s - t0, vent_s,
                                     sc.stop_ramp_s, ctl.p_lo[k], ctl.p_hi[k])
         ramp_s = self.cfg.controller.ramp_s
         for r, (t0, p_from) in list(self._rejoining.items()):
@@ -518,6 +557,15 @@ class HostApp:
             self._events_fh.close()
             self._events_fh = None
 
+    def _node_faults(self) -> dict[str, Any]:
+        """The supervisor's node-health report plus the residual monitor's findings, so the result line
+        and ``degraded`` name a sensor the model caught as they name a lost node."""
+        report = node_fault_report(self.sup)
+        if self.residuals is not None:
+            found = [f"residual {f.cause}" for f in self.residuals.faults]
+            report["degraded"] = [*report["degraded"], *found]
+        return report
+
     def _host_us(self) -> int:
         return int(self.now() * 1e6)
 
@@ -562,7 +610,8 @@ class HostApp:
             },
             "pose": self.pose.stats() if self.pose is not None else None,
             "nodes": self.sup.table(),
-            "node_faults": node_fault_report(self.sup),
+            "node_faults": self._node_faults(),
+            "residuals": self.residuals.summary() if self.residuals is not None else {"enabled": False},
             "events": self.flags.events[-200:],
             "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes),
                             "lost_after_cycles": self.cfg.supervision.lost_after_cycles},

@@ -12,6 +12,8 @@ from pathlib import Path
 from dbc.names import N_NODES
 from host.controller.config import ControllerConfig, parse_controller
 from host.fields import Fields, read_toml
+from host.residuals import POLICIES as RESIDUAL_POLICIES
+from host.residuals import ResidualConfig
 from host.supervision import POLICIES, SupervisionConfig
 
 
@@ -26,6 +28,7 @@ class LoggingConfig:
 class HostConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
+    residuals: ResidualConfig = field(default_factory=ResidualConfig)  # model-based fault detection
     pose_timeout_s: float = 0.25
     startup_pose_timeout_s: float = 5.0
     # Wake this long before each deadline and yield to the loop until it (real time only; host.scheduler):
@@ -43,7 +46,7 @@ def load_host_config(path: str | Path | None) -> HostConfig:
 
 def parse_host_config(table: dict, source: str) -> HostConfig:
     top = Fields(table, source)
-    top.reject_unknown(["controller", "supervision", "pose", "timing", "logging"])
+    top.reject_unknown(["controller", "supervision", "residuals", "pose", "timing", "logging"])
     ctl = parse_controller(top.sub("controller"))
     s = top.sub("supervision")
     s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s",
@@ -74,6 +77,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
         stop_ramp_s=s.number("stop_ramp_s", d.stop_ramp_s, lo=0.0, hi=10.0),
         bus_fault_fraction=s.number("bus_fault_fraction", d.bus_fault_fraction, lo=0.0, hi=1.0),
     )
+    res = parse_residuals(top.sub("residuals"))
     pose = top.sub("pose")
     pose.reject_unknown(["timeout_s", "startup_timeout_s"])
     timing = top.sub("timing")
@@ -84,6 +88,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
     return HostConfig(
         controller=ctl,
         supervision=sup,
+        residuals=res,
         pose_timeout_s=pose.number("timeout_s", HostConfig.pose_timeout_s, lo=0.0, lo_open=True),
         startup_pose_timeout_s=pose.number(
             "startup_timeout_s", HostConfig.startup_pose_timeout_s, lo=0.0, lo_open=True
@@ -95,4 +100,19 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
             rrd_every=lg.integer("rrd_every", dl.rrd_every, lo=1),
         ),
         source=source,
+    )
+
+
+def parse_residuals(f: Fields) -> ResidualConfig:
+    """``[residuals]``: the model-based fault detection (host.residuals). On by default: switching it off
+    is a choice the file must make."""
+    f.reject_unknown(["enabled", "policy", "filter_s", "allowance_kpa", "decision_kpa_s", "onset_s"])
+    d = ResidualConfig()
+    return ResidualConfig(
+        enabled=f.boolean("enabled", d.enabled),
+        policy=f.string("policy", d.policy, choices=RESIDUAL_POLICIES),
+        filter_s=f.number("filter_s", d.filter_s, lo=0.0, hi=1.0),
+        allowance_kpa=f.number("allowance_kpa", d.allowance_kpa, lo=0.0, hi=400.0, lo_open=True),
+        decision_kpa_s=f.number("decision_kpa_s", d.decision_kpa_s, lo=0.0, hi=100.0, lo_open=True),
+        onset_s=f.number("onset_s", d.onset_s, lo=0.0, hi=2.0, lo_open=True),
     )

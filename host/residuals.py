@@ -1,0 +1,181 @@
+"""Model-based fault detection (analytical redundancy): the pose predicts each pair's pressures.
+
+Why: a valve node regulates its chamber on its own pressure sensor, trips on overpressure with the same
+sensor, and reports that sensor to the host. A sensor that reads low therefore over-inflates its
+chamber while every figure the node sends looks right. The host has information the node has not: the
+measured joint angles (mocap) and the arm model. At rest, and slowly moving, the arm is in static
+equilibrium, so at the measured q the leading pressure of a pair fixes what its trailing pressure must
+be (``ArmModel.trailing_pressures``: actuator torque + gravity = 0, the controller's own torque
+balance). The residual of pair r is
+
+    d_r = p_trail,measured - p_trail,predicted(q_measured, p_lead,measured)      (kPa)
+
+A node whose sensor reads b off moves d_r by about -b (the leading node) or +b (the trailing node): its
+chamber holds the target minus b while the host sees the target. The sign says which pair of
+explanations holds, never which of the two: ``d_r > 0`` is "the leading sensor reads low (its chamber
+over-inflated) or the trailing one reads high", ``d_r < 0`` the mirror. The static balance cannot tell
+them apart (both give the same measured q and pressures). The onset can: a bias appears as a step of
+the sensor reading away from its node's target, which the node then regulates away within a few
+cycles, so the node whose reading jumped the consistent way when the residual rose is named; a slow
+drift leaves no such mark, and the report then names both nodes.
+
+Robustness during motion: the residual ignores the arm's inertia and damping. Nominal runs (hold,
+steps, figure-8 with compliance profile switches) stay within 10.4 kPa filtered; the monitor low-passes
+d_r (``filter_s``) and runs a two-sided CUSUM with an allowance above that (``allowance_kpa``) and a
+decision level in kPa*s (``decision_kpa_s``), so a large residual is found in a few cycles and a brief
+excursion never adds up. A stuck valve or a leak with truthful sensors leaves the balance intact (the
+measured pressures are the true ones): this monitor does not see them, the node's own valve check and
+the pressure limits do (docs/hil.md).
+
+Pure maths, no I/O, no clock: the caller hands in the cycle's time (the event loop's, host.app).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from host.model.arm import LEADING_MUSCLES, TRAILING_MUSCLES, ArmModel
+
+POLICIES = ("stop", "isolate")
+N_PAIRS = 12
+
+
+@dataclass(frozen=True)
+class ResidualConfig:
+    enabled: bool = True
+    policy: str = "stop"  # "stop": safe stop of the arm; "isolate": the pair out of the loop, vented
+    filter_s: float = 0.03  # first-order low-pass of d_r (one bad sample never reaches the allowance)
+    # CUSUM k: above what motion and model error give (nominal runs <= 10.4 kPa filtered) and above a
+    # 15 kPa bias (up to 17.9 kPa in bench/scenarios/hil/sensor_bias_drift.toml), the detection floor
+    allowance_kpa: float = 20.0
+    decision_kpa_s: float = 0.2  # CUSUM h: accumulated excess that decides
+    onset_s: float = 0.2  # window that tells a step (bias) from a ramp (drift) and names the node
+
+
+@dataclass(frozen=True)
+class ResidualFault:
+    """One pair found inconsistent with the model; what the log, the summary and the stop name."""
+
+    t_s: float  # host time of the deciding cycle
+    cycle: int  # monitor cycle of the decision
+    pair: int  # r: axis q[r], muscles 2r (leading) and 2r+1 (trailing)
+    residual_kpa: float  # filtered d_r when decided
+    onset_cycles: int  # cycles from the CUSUM leaving zero to the decision
+    kind: str  # "sensor bias" | "sensor drift"
+    suspect: int | None  # node number named, None when the signature cannot tell the two apart
+    reads: str  # "low" | "high": how the suspect's sensor reads (the leading node's, if none is named)
+
+    @property
+    def nodes(self) -> tuple[int, int]:
+        return 2 * self.pair + 1, 2 * self.pair + 2
+
+    @property
+    def cause(self) -> str:
+        """One line naming the node(s) and the likely cause."""
+        lead, trail = self.nodes
+        size = f"residual {self.residual_kpa:+.0f} kPa when decided"
+        if self.suspect is not None:
+            return f"VALVE_{self.suspect:02d} {self.kind}: sensor reads {self.reads} ({size})"
+        a, b = ("low", "high") if self.residual_kpa > 0 else ("high", "low")
+        return (f"VALVE_{lead:02d}/VALVE_{trail:02d} {self.kind}: VALVE_{lead:02d} reads {a} or "
+                f"VALVE_{trail:02d} reads {b}, the balance cannot tell which ({size})")
+
+    def as_dict(self) -> dict[str, object]:
+        return {"t_s": round(self.t_s, 6), "pair": self.pair, "nodes": list(self.nodes),
+                "suspect": self.suspect, "kind": self.kind, "reads": self.reads,
+                "residual_kpa": round(self.residual_kpa, 1), "onset_cycles": self.onset_cycles,
+                "cause": self.cause}
+
+
+class ResidualMonitor:
+    """Per cycle: the twelve pair residuals, their CUSUMs, and the pairs newly found faulty."""
+
+    def __init__(self, arm: ArmModel, cfg: ResidualConfig, period_s: float, gravity: bool = True) -> None:
+        self.arm, self.cfg, self.dt, self.gravity = arm, cfg, float(period_s), gravity
+        self.alpha = 1.0 if cfg.filter_s <= 0 else self.dt / (cfg.filter_s + self.dt)
+        self.n_hist = max(2, round(cfg.onset_s / self.dt) + 1)
+        self.cycle = 0
+        self.raw = np.zeros(N_PAIRS)  # d_r this cycle, kPa
+        self.filtered = np.zeros(N_PAIRS)
+        self.s_pos = np.zeros(N_PAIRS)  # CUSUM of filtered - k (kPa s)
+        self.s_neg = np.zeros(N_PAIRS)  # CUSUM of -filtered - k
+        self.started = np.full(N_PAIRS, -1, np.int64)  # cycle the active CUSUM left zero
+        self.faulted = np.zeros(N_PAIRS, bool)  # latched: a pair is reported once
+        self.peak = np.zeros(N_PAIRS)  # largest |filtered| seen, kPa (the summary's figure)
+        self._hist = np.zeros((self.n_hist, N_PAIRS))  # filtered d_r, ring
+        self._track = np.zeros((self.n_hist, 24))  # measured - commanded per muscle, kPa, ring
+        self.faults: list[ResidualFault] = []
+
+    def predicted(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(24,) Pa: the measured leading pressures and the trailing ones that hold q (the model)."""
+        arm = self.arm
+        qc = np.minimum(np.maximum(q, arm.q_min), arm.q_max)
+        return arm.fused.reference_terms(qc, np.ascontiguousarray(p[LEADING_MUSCLES]), self.gravity)[0]
+
+    def update(self, t_s: float, q: np.ndarray, p: np.ndarray, p_cmd: np.ndarray,
+               usable: np.ndarray) -> list[ResidualFault]:
+        """One cycle: ``q`` measured (12,), ``p`` measured (24,) Pa, ``p_cmd`` the targets the nodes were
+        last sent (24,) Pa (NaN before the first), ``usable`` (24,) bool (heard this cycle and trusted).
+        Returns the pairs found faulty in this cycle (each pair once)."""
+        cfg, k = self.cfg, self.cycle
+        self.cycle += 1
+        slot = k % self.n_hist
+        pair_ok = np.asarray(usable, bool).reshape(N_PAIRS, 2).all(axis=1) & ~self.faulted
+        if not np.isfinite(q).all() or not pair_ok.any():
+            self._reset(~self.faulted)
+            return []
+        p_use = np.where(np.isfinite(p), p, 0.0)
+        d = (p_use[TRAILING_MUSCLES] - self.predicted(q, p_use)[TRAILING_MUSCLES]) / 1e3
+        # the pair index r = 2j + a; LEADING_MUSCLES lists muscles 4j + 2a, i.e. 2r, in order r
+        self.raw = np.where(pair_ok, d, 0.0)
+        track = np.where(np.isfinite(p_cmd), p_use - p_cmd, 0.0) / 1e3
+        self._track[slot] = np.where(np.repeat(pair_ok, 2), track, 0.0)
+        f = self.filtered + self.alpha * (self.raw - self.filtered)
+        self.filtered = np.where(pair_ok, f, 0.0)
+        self.peak = np.maximum(self.peak, np.abs(self.filtered))
+        self._hist[slot] = self.filtered
+        was_zero = (self.s_pos <= 0) & (self.s_neg <= 0)
+        k_a, dt = cfg.allowance_kpa, self.dt
+        self.s_pos = np.where(pair_ok, np.maximum(0.0, self.s_pos + (self.filtered - k_a) * dt), 0.0)
+        self.s_neg = np.where(pair_ok, np.maximum(0.0, self.s_neg + (-self.filtered - k_a) * dt), 0.0)
+        active = (self.s_pos > 0) | (self.s_neg > 0)
+        self.started = np.where(active & was_zero, k, np.where(active, self.started, -1))
+        hit = pair_ok & (np.maximum(self.s_pos, self.s_neg) >= cfg.decision_kpa_s)
+        out = [self._classify(t_s, k, int(r)) for r in np.flatnonzero(hit)]
+        self.faulted |= hit
+        self.faults += out
+        return out
+
+    def _reset(self, pairs: np.ndarray) -> None:
+        for a in (self.raw, self.filtered, self.s_pos, self.s_neg):
+            a[pairs] = 0.0
+        self.started[pairs] = -1
+
+    def _classify(self, t_s: float, k: int, r: int) -> ResidualFault:
+        """Bias or drift from how fast the residual rose; the node from the onset of the tracking errors."""
+        d = float(self.filtered[r])
+        oldest = float(self._hist[(k + 1) % self.n_hist, r])  # onset_s ago (or zero early in the run)
+        kind = "sensor bias" if abs(d - oldest) >= 0.5 * abs(d) else "sensor drift"
+        # d > 0: the leading sensor reads low (its reading dropped below its target at the onset) or the
+        # trailing one reads high (its reading rose above its target); d < 0 the mirror
+        sign = 1.0 if d > 0 else -1.0
+        lead_ev = float(np.maximum(0.0, -sign * self._track[:, 2 * r]).sum() * self.dt)
+        trail_ev = float(np.maximum(0.0, sign * self._track[:, 2 * r + 1]).sum() * self.dt)
+        suspect: int | None = None
+        reads = "low" if d > 0 else "high"
+        if kind == "sensor bias" and max(lead_ev, trail_ev) >= 2.0 * min(lead_ev, trail_ev):
+            if lead_ev >= trail_ev:
+                suspect = 2 * r + 1
+            else:
+                suspect, reads = 2 * r + 2, ("high" if d > 0 else "low")
+        onset = int(k - self.started[r]) if self.started[r] >= 0 else 0
+        return ResidualFault(t_s, k, r, d, onset, kind, suspect, reads)
+
+    def summary(self) -> dict[str, object]:
+        c = self.cfg
+        return {"enabled": c.enabled, "policy": c.policy, "allowance_kpa": c.allowance_kpa,
+                "decision_kpa_s": c.decision_kpa_s, "filter_s": self.cfg.filter_s,
+                "cycles": self.cycle, "peak_kpa": [round(float(x), 1) for x in self.peak],
+                "faults": [f.as_dict() for f in self.faults]}
