@@ -34,6 +34,8 @@ from hil_tests.lockstep import (
     node_states_at_end,
     run_cycle_deadline,
 )
+from host.model.arm import load_arm
+from host.supervision import SupervisionConfig
 from tools.bus_budget import frame_bits
 
 CASES = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
@@ -316,6 +318,61 @@ def test_stuck_valve_is_found_from_the_nodes_fault_state(cases: CaseRunner) -> N
         f"stuck valve: node 3 FAULT {(fault[0] - 1.0) * 1e3:.0f} ms after the spool froze, host stop "
         f"{(case.summary['stop_at_s'] - fault[0]) * 1e3:.2f} ms later"
     )
+
+
+# -- model-based fault detection (host/residuals.py) ------------------------------------------------------
+@pytest.mark.parametrize(("name", "pair", "suspect", "kind"), [
+    ("residual_bias_low60", 1, 3, "sensor bias"),
+    ("residual_bias_low20", 1, 3, "sensor bias"),
+    ("residual_bias_high60", 5, 12, "sensor bias"),
+    ("residual_drift_low", 1, None, "sensor drift"),
+])
+def test_a_sensor_offset_is_found_on_its_pair_before_the_chamber_leaves_its_limit(
+        cases: CaseRunner, name: str, pair: int, suspect: int | None, kind: str) -> None:
+    """One finding, on the faulted node's pair, named as the file says; the stop decided in the cycle of
+    the finding; the faulted chamber's true pressure never above the muscle's limit (the arm file's)."""
+    case = cases(name)
+    res = case.figures["residuals"]
+    assert [(f["pair"], f["suspect"], f["kind"]) for f in res["faults"]] == [(pair, suspect, kind)], \
+        case.describe()
+    f = res["faults"][0]
+    assert case.summary["stop_at_s"] == pytest.approx(f["t_s"], abs=1e-6)
+    node = case.result.scenario.faults[0].nodes[0]
+    limit = float(load_arm("baseline").p_max[node - 1]) / 1e3
+    true_max = case.figures["max_chamber_kpa"][node - 1]
+    print(f"{name}: {f['cause']}; {res['detect_cycles']} cycles after the fault, true chamber of "
+          f"VALVE_{node:02d} at most {true_max:.1f} kPa (limit {limit:g})")
+    assert true_max < limit
+
+
+@pytest.mark.parametrize("name", ["nominal_hold", "nominal_step", "nominal_compliance_switch",
+                                  "nominal_figure8", "sensor_bias_drift", "stuck_valve"])
+def test_no_residual_finding_without_a_sensor_offset_above_the_floor(cases: CaseRunner, name: str) -> None:
+    """The nominal runs (goal: no false alarm), a 15 kPa bias and a 10 kPa drift (below the 20 kPa
+    allowance) and a stuck valve (truthful sensors keep the balance) give no finding."""
+    res = cases(name).figures["residuals"]
+    allowance = cases(name).summary["residuals"]["allowance_kpa"]
+    print(f"{name}: largest filtered residual {max(res['peak_kpa']):.1f} kPa (allowance {allowance:g})")
+    assert res["enabled"] and res["faults"] == []
+    assert max(res["peak_kpa"]) < (allowance if name == "sensor_bias_drift" else 0.6 * allowance)
+
+
+def test_residual_isolate_takes_the_pair_out_and_the_run_goes_on(cases: CaseRunner) -> None:
+    """policy isolate: pair 1 ramps to the safe pressure over stop_ramp_s from the deciding cycle and stays
+    there; no other pair is isolated; the task runs to its end."""
+    case = cases("residual_isolate")
+    assert case.figures["exit_code"] == 0 and len(case.figures["residuals"]["faults"]) == 1
+    st = case_state(case)
+    t_dec = case.figures["residuals"]["faults"][0]["t_s"] - case.summary["startup_s"]
+    ramp = SupervisionConfig().stop_ramp_s  # the case's host config leaves [supervision] at the defaults
+    after = st["t_s"] > t_dec + ramp + 1.5 / RATE_HZ
+    assert after.any()
+    for i in (2, 3):
+        assert np.all(st[f"p_cmd{i:02d}_kpa"][after] == 0.0), i
+    others = [i for i in range(24) if i not in (2, 3)]
+    assert all(np.any(st[f"p_cmd{i:02d}_kpa"][after] > 50.0) for i in others)
+    isolated = [e for e in case.summary["events"] if "isolate " in e]
+    assert len(isolated) == 1 and "pair 1: VALVE_03/VALVE_04" in isolated[0]
 
 
 def test_mocap_long_dropout_stops_at_the_timeout(cases: CaseRunner) -> None:

@@ -39,6 +39,7 @@ import numpy as np
 from host.model.arm import LEADING_MUSCLES, TRAILING_MUSCLES, ArmModel
 
 POLICIES = ("stop", "isolate")
+ONSET_WINDOW_S = 0.1  # a bias's reading step is regulated away by its node within this (a few cycles)
 N_PAIRS = 12
 
 
@@ -51,7 +52,9 @@ class ResidualConfig:
     # 15 kPa bias (up to 17.9 kPa in bench/scenarios/hil/sensor_bias_drift.toml), the detection floor
     allowance_kpa: float = 20.0
     decision_kpa_s: float = 0.2  # CUSUM h: accumulated excess that decides
-    onset_s: float = 0.2  # window that tells a step (bias) from a ramp (drift) and names the node
+    # look-back before the residual exceeded the allowance: a step (bias) rose from near zero within it, a
+    # ramp (drift) did not; the node is named from its tracking error over it
+    onset_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -95,7 +98,8 @@ class ResidualMonitor:
     def __init__(self, arm: ArmModel, cfg: ResidualConfig, period_s: float, gravity: bool = True) -> None:
         self.arm, self.cfg, self.dt, self.gravity = arm, cfg, float(period_s), gravity
         self.alpha = 1.0 if cfg.filter_s <= 0 else self.dt / (cfg.filter_s + self.dt)
-        self.n_hist = max(2, round(cfg.onset_s / self.dt) + 1)
+        self.n_onset = max(1, round(cfg.onset_s / self.dt))
+        self.n_hist = 2 * self.n_onset + 1  # the look-back plus as long again for the CUSUM to decide
         self.cycle = 0
         self.raw = np.zeros(N_PAIRS)  # d_r this cycle, kPa
         self.filtered = np.zeros(N_PAIRS)
@@ -104,7 +108,7 @@ class ResidualMonitor:
         self.started = np.full(N_PAIRS, -1, np.int64)  # cycle the active CUSUM left zero
         self.faulted = np.zeros(N_PAIRS, bool)  # latched: a pair is reported once
         self.peak = np.zeros(N_PAIRS)  # largest |filtered| seen, kPa (the summary's figure)
-        self._hist = np.zeros((self.n_hist, N_PAIRS))  # filtered d_r, ring
+        self._hist = np.zeros((self.n_hist, N_PAIRS))  # filtered d_r, ring indexed by cycle
         self._track = np.zeros((self.n_hist, 24))  # measured - commanded per muscle, kPa, ring
         self.faults: list[ResidualFault] = []
 
@@ -154,15 +158,28 @@ class ResidualMonitor:
         self.started[pairs] = -1
 
     def _classify(self, t_s: float, k: int, r: int) -> ResidualFault:
-        """Bias or drift from how fast the residual rose; the node from the onset of the tracking errors."""
+        """Bias or drift from how the residual rose; the node from the onset of the tracking errors.
+
+        The look-back is the ``onset_s`` before the CUSUM left zero up to now (cycles before the run
+        count as zero): a bias's residual was near zero in it (below a quarter of its level now), a
+        drift's was already most of the way there."""
         d = float(self.filtered[r])
-        oldest = float(self._hist[(k + 1) % self.n_hist, r])  # onset_s ago (or zero early in the run)
-        kind = "sensor bias" if abs(d - oldest) >= 0.5 * abs(d) else "sensor drift"
+        start = int(self.started[r]) if self.started[r] >= 0 else k
+        first = max(start - self.n_onset, k - self.n_hist + 1, 0)
+        cycles = np.arange(first, k + 1) % self.n_hist
+        before = np.abs(self._hist[cycles, r]).min() if start - self.n_onset >= 0 else 0.0
+        kind = "sensor bias" if before <= 0.25 * abs(d) else "sensor drift"
         # d > 0: the leading sensor reads low (its reading dropped below its target at the onset) or the
         # trailing one reads high (its reading rose above its target); d < 0 the mirror
         sign = 1.0 if d > 0 else -1.0
-        lead_ev = float(np.maximum(0.0, -sign * self._track[:, 2 * r]).sum() * self.dt)
-        trail_ev = float(np.maximum(0.0, sign * self._track[:, 2 * r + 1]).sum() * self.dt)
+        # the onset: the last cycle of the look-back with the residual below a quarter of its level; the
+        # tracking errors from just before it over ONSET_WINDOW_S tell the node (later ones are motion)
+        low = np.flatnonzero(np.abs(self._hist[cycles, r]) < 0.25 * abs(d))
+        i0 = int(low[-1]) + 1 if low.size else 0
+        n_ev = max(2, round(ONSET_WINDOW_S / self.dt))
+        track = self._track[cycles[max(0, i0 - 2):i0 + n_ev]]
+        lead_ev = float(np.maximum(0.0, -sign * track[:, 2 * r]).sum() * self.dt)
+        trail_ev = float(np.maximum(0.0, sign * track[:, 2 * r + 1]).sum() * self.dt)
         suspect: int | None = None
         reads = "low" if d > 0 else "high"
         if kind == "sensor bias" and max(lead_ev, trail_ev) >= 2.0 * min(lead_ev, trail_ev):

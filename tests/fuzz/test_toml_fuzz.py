@@ -91,6 +91,8 @@ def host_config_doc() -> dict[str, Any]:
                         "lost_after_cycles": 3, "policy": "go-safe", "max_e2e_errors": 10,
                         "startup_timeout_s": 5.0, "node_vent_s": 0.5, "stop_ramp_s": 0.3,
                         "bus_fault_fraction": 0.5},
+        "residuals": {"enabled": True, "policy": "stop", "filter_s": 0.03, "allowance_kpa": 20.0,
+                      "decision_kpa_s": 0.2, "onset_s": 1.0},
         "pose": {"timeout_s": 0.25, "startup_timeout_s": 5.0},
         "timing": {"spin_s": 0.001},
         "logging": {"trace_format": "asc", "rrd": True, "rrd_every": 5},
