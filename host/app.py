@@ -57,6 +57,7 @@ from host.tasks.spec import Task
 EXIT_OK = 0
 EXIT_SAFE_STOP = 3
 NMT_RETRY_S = 0.2
+RESIDUAL_SETTLE_S = 1.0  # the residual monitor pauses this long after a pair was out of the loop
 SAFE_ANSWER_S = 0.05  # after ENTER_SAFE: SYNC on the cycle grid this long, so the nodes' answers are traced
 
 
@@ -117,6 +118,7 @@ class HostApp:
         self.residuals = (ResidualMonitor(arm, cfg.residuals, 1.0 / rate_hz, cfg.controller.gravity)
                           if cfg.residuals.enabled and not listen_only else None)
         self._suspect_pairs: set[int] = set()  # pairs the residual monitor took out of the loop (isolate)
+        self._residual_quiet_until = -np.inf  # host time until which the monitor judges no pair
         self.sched = Scheduler(rate_hz, spin_s=cfg.spin_s)
         self.metrics = RunMetrics(scored_from_s=task.scored_from_s)
         self._first_cycle_s = self._last_cycle_s = 0.0  # host time of the first and last control cycle
@@ -354,7 +356,16 @@ class HostApp:
         assert self.residuals is not None
         sup = self.sup
         usable = sup.usable() & sup.required & (sup.state == NodeState.OPERATIONAL)
-        found = self.residuals.update(self.now(), meas.q, sup.pressure_pa, self.p_cmd_pa, usable)
+        # The balance is a static one: while a pair is out of the loop (a lost node's under hold-others,
+        # or one this monitor isolated) or rejoining, the arm swings and every pair's residual carries
+        # inertial torques (a vented pair 3 gave 30 kPa on pair 1). The monitor pauses then, and for
+        # RESIDUAL_SETTLE_S after, rather than blame a sound node.
+        now = self.now()
+        if (sup.lost & sup.required).any() or self._isolated or self._rejoining:
+            self._residual_quiet_until = now + RESIDUAL_SETTLE_S
+        if now < self._residual_quiet_until:
+            usable = np.zeros_like(usable)
+        found = self.residuals.update(now, meas.q, sup.pressure_pa, self.p_cmd_pa, usable)
         for f in found:
             self._log_residual(f)
         if found and self.cfg.residuals.policy == "stop":
