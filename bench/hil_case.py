@@ -42,9 +42,9 @@ import numpy as np
 
 from bench.scenario import Scenario
 from host.config import HostConfig, parse_host_config
-from host.errors import ConfigError
 from host.fields import Fields
 from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
+from umarm_errors import ConfigError
 
 KEYS = ("exit_code", "stop_cause", "estop_reason", "rate_hz", "cycles", "deadline_misses", "loop_rate_hz",
         "supervision_lost_after_cycles", "detections", "max_chamber_kpa", "limit_violations",

@@ -34,7 +34,6 @@ import numpy as np
 from bench.bus_side import BenchBus
 from bench.frames import NODES_TO_HOST
 from bench.scenario import Scenario
-from host.errors import UmarmError
 from host.model import ArmModel
 from host.pose_format import MocapFrame
 from node_emulator.config import load_config
@@ -43,6 +42,7 @@ from plant.mocap_emulation import MocapConfig, MocapEmulator
 from plant.mocap_udp import MocapSender
 from plant.node_coupling import bank_for_arm
 from plant.pacing import PacingReport, run_lockstep, run_realtime
+from umarm_errors import UmarmError
 
 
 class EmulatedArm:

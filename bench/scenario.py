@@ -39,7 +39,7 @@ from typing import Any
 
 from bench.wire import STUFFING_MODES
 from dbc.names import N_NODES
-from host.errors import ConfigError
+from umarm_errors import ConfigError
 
 DIRECTIONS = ("both", "host_to_nodes", "nodes_to_host")
 REQUIRED = object()

@@ -54,7 +54,6 @@ from dbc.protocol import load_protocol
 from host.app import HostApp
 from host.can_io import open_bus
 from host.config import HostConfig
-from host.errors import UmarmError
 from host.logging.run_folder import RunFolder
 from host.logging.summary import write_summary
 from host.model.arm import ArmModel, load_arm
@@ -64,6 +63,7 @@ from host.tasks.spec import Task, load_task
 from host.unix_bus import UnixDatagramBus
 from plant.mocap_udp import MocapSender
 from plant.node_coupling import node_config_for_arm
+from umarm_errors import UmarmError
 
 Progress = Callable[[float, float], None]  # (task seconds done, task seconds in all)
 

@@ -32,7 +32,7 @@ from dbc import e2e
 from dbc.names import N_NODES, N_TARGET_FRAMES, TARGET_SIGNALS, TARGETS_PER_FRAME, split_name, targets_name
 from dbc.receiver import REASONS, DecodedFrame, FrameCheck, FrameChecker, Receiver
 from dbc.schema import validate
-from host.errors import ConfigError, UmarmError
+from umarm_errors import ConfigError, UmarmError
 
 DEFAULT_DBC = Path(__file__).resolve().with_name("umarm.dbc")
 

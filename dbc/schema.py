@@ -2,7 +2,7 @@
 
 Host and emulators address messages and signals by name, so a DBC edited by hand (or an older one) that
 lacks a message, resizes a signal or renumbers a state would otherwise fail deep inside a control cycle.
-Checking once at load turns that into one clear :class:`~host.errors.ConfigError` naming the file and
+Checking once at load turns that into one clear :class:`~umarm_errors.ConfigError` naming the file and
 every missing or wrong item.
 """
 
@@ -23,7 +23,7 @@ from dbc.names import (
     status_name,
     targets_name,
 )
-from host.errors import ConfigError
+from umarm_errors import ConfigError
 
 E2E_SIGNALS: dict[str, int] = {"crc": 8, "alive": 4}
 

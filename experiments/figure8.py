@@ -26,12 +26,12 @@ import numpy as np
 from experiments.global_compliance import GlobalDeCompliance
 from experiments.ic_solvers import SolverConfig
 from host.config import HostConfig
-from host.errors import UmarmError
 from host.fields import read_toml
 from host.logging.state_log import read_state_log
 from host.metrics import headline
 from host.model import ArmModel
 from host.tasks.spec import Task, parse_task, resolve_task_path
+from umarm_errors import UmarmError
 
 METHODS = ("iterative", "global")
 # Real time only: host and bench share two cores with other work (and, for the global baseline, with its

@@ -29,8 +29,8 @@ import numpy as np
 
 from experiments.ic_solvers import SolverConfig
 from host.controller.reference_model import ReferenceState
-from host.errors import UmarmError
 from host.model import ArmModel
+from umarm_errors import UmarmError
 
 WORKER_NICE = 10
 READY_TIMEOUT_S = 120.0  # spawning imports numpy/scipy/the model afresh; a loaded machine is slow

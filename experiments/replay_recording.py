@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.replay import ReplayResult
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 RECORDED_RGB = [60, 120, 255]
 SIMULATED_RGB = [255, 140, 30]

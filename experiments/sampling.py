@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.errors import UmarmError
 from host.model import ArmModel
 from host.model.model_errors import EquilibriumError
+from umarm_errors import UmarmError
 
 
 @dataclass(frozen=True)

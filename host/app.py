@@ -39,7 +39,6 @@ from dbc.protocol import Protocol
 from host.can_io import TxRx
 from host.config import HostConfig
 from host.controller.core import Controller, ControllerFaultError, Measurement, StepOutput
-from host.errors import UmarmError
 from host.logging.can_trace import CanTrace
 from host.logging.run_folder import RunFolder
 from host.logging.state_log import StateLog
@@ -52,6 +51,7 @@ from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
 from host.supervision import NodeSupervisor, node_fault_report, state_name
 from host.tasks.reach import check_reachable
 from host.tasks.spec import Task
+from umarm_errors import UmarmError
 
 EXIT_OK = 0
 EXIT_SAFE_STOP = 3

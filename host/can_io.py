@@ -18,8 +18,8 @@ import can
 
 from dbc.names import ESTOP, N_TARGET_FRAMES, NMT, SYNC, EstopReason, NmtCommand, targets_name
 from dbc.protocol import Protocol
-from host.errors import UmarmError
 from host.supervision import NodeSupervisor
+from umarm_errors import UmarmError
 
 # Interfaces umarm ships itself, constructed by open_bus directly rather than through python-can's
 # ``can.interface`` entry point: that would need a re-install to take effect and would make python-can

@@ -1,32 +1,10 @@
-"""User-facing errors shared by every part of umarm.
+"""The host's name for umarm's user-facing errors, defined in :mod:`umarm_errors`.
 
-Anything a user can fix (a bad file, a bad argument, a bus that will not open) raises a subclass of
-:class:`UmarmError`. The CLI turns it into one line on stderr and exit code 2, so a lab user sees what
-to fix instead of a traceback.
+Why this module is still here: the errors moved to ``umarm_errors`` (the bottom layer, so the protocol,
+the node emulation and the plant can raise them without importing the host), and code written against
+``host.errors`` on other branches keeps working. New code imports ``umarm_errors``.
 """
 
+from umarm_errors import ConfigError, UmarmError, one_line
 
-class UmarmError(Exception):
-    """Base class of errors caused by input the user can correct; the CLI exits with code 2."""
-
-    exit_code = 2
-
-    def __str__(self) -> str:
-        # One line whatever the message quotes: a TOML key, a path or an argument may hold a line break,
-        # and the CLI's contract is one error line (line breaks shown escaped, as repr shows them).
-        return one_line(super().__str__())
-
-
-# What str.splitlines() breaks a line at.
-_BREAKS = frozenset("\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029")
-
-
-def one_line(text: str) -> str:
-    """``text`` with every line break escaped (``\\n``), so it prints as one line."""
-    if _BREAKS.isdisjoint(text):
-        return text
-    return "".join(repr(ch)[1:-1] if ch in _BREAKS else ch for ch in text)
-
-
-class ConfigError(UmarmError):
-    """A configuration or data file (morphology, task, scenario, DBC) is malformed or contradictory."""
+__all__ = ["ConfigError", "UmarmError", "one_line"]

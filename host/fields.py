@@ -13,7 +13,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from host.errors import ConfigError
+from umarm_errors import ConfigError
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 MAGIC = b"UMMC"
 VERSION = 1

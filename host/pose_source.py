@@ -21,8 +21,8 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from host.errors import UmarmError
 from host.pose_format import MocapFormatError, MocapFrame, decode
+from umarm_errors import UmarmError
 
 
 class PoseError(UmarmError):

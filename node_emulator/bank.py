@@ -31,10 +31,10 @@ import numpy as np
 
 from dbc.names import NodeState
 from dbc.protocol import Protocol, load_protocol
-from host.errors import UmarmError
 from node_emulator.config import NodeConfig, load_config
 from node_emulator.firmware import NodeFirmware
 from node_emulator.hardware import NodeHardware
+from umarm_errors import UmarmError
 
 
 class BenchError(UmarmError):

@@ -2,7 +2,7 @@
 
 Every number the firmware emulation and the valve/sensor physics use lives in ``node_params.toml``
 (or a file the user passes), so a bench run can be reproduced from the file alone and no literal is
-scattered in code. Loading validates every field and raises :class:`host.errors.ConfigError` naming
+scattered in code. Loading validates every field and raises :class:`umarm_errors.ConfigError` naming
 the file, the field, the value and what was expected.
 """
 
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from host.errors import ConfigError
+from umarm_errors import ConfigError
 
 DEFAULT_PATH = Path(__file__).with_name("node_params.toml")
 

@@ -19,10 +19,10 @@ import time
 
 import can
 
-from host.errors import UmarmError
 from node_emulator.bank import NodeBank
 from node_emulator.chamber import FixedVolumeChamber
 from node_emulator.volumes import standalone_volumes_ml
+from umarm_errors import UmarmError
 
 
 class BusError(UmarmError):

@@ -27,11 +27,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from host.errors import UmarmError
 from host.model import N_AXES, N_LINKS, N_MUSCLES, ArmModel, load_arm
 from plant.chambers import ChamberBank, GasParams
 from plant.mjcf import TIP_SITE, build_mjcf, link_name
 from plant.muscle_drive import MuscleDrive
+from umarm_errors import UmarmError
 
 IDEAL = "ideal"
 VALVES = "valves"

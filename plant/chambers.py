@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 #: The lowest absolute pressure a chamber is allowed to reach. A chamber can only drop below atmosphere
 #: by expanding with its valve shut; clamping keeps the explicit flow term from driving it negative.

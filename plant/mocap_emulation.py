@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.errors import UmarmError
 from host.pose_format import MocapFrame
+from umarm_errors import UmarmError
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import ipaddress
 import socket
 
-from host.errors import UmarmError
 from host.pose_format import MocapFrame, encode
+from umarm_errors import UmarmError
 
 DEFAULT_PORT = 47120
 

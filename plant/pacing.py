@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 
 @dataclass(frozen=True)

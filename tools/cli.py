@@ -12,7 +12,7 @@ import importlib
 import sys
 from typing import NoReturn
 
-from host.errors import UmarmError, one_line
+from umarm_errors import UmarmError, one_line
 
 # name -> (module, one-line help). Add a line here when a subcommand lands.
 COMMANDS: dict[str, tuple[str, str]] = {

@@ -58,13 +58,13 @@ def run(args: argparse.Namespace) -> int:
     from bench.runner import BenchRunner, EmulatedArm
     from bench.scenario import load_scenario
     from host.can_io import open_bus
-    from host.errors import UmarmError
     from host.logging.can_trace import CanTrace
     from host.logging.run_folder import RunFolder
     from host.logging.summary import write_summary
     from host.model import load_arm
     from host.pose_source import parse_pose_url
     from plant.mocap_udp import MocapSender
+    from umarm_errors import UmarmError
 
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise UmarmError(f"--seconds {args.seconds:g}: expected a positive number of seconds")

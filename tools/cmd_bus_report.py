@@ -16,9 +16,9 @@ import sys
 import cantools
 
 from dbc.protocol import load_dbc
-from host.errors import ConfigError, UmarmError
 from tools.argtypes import non_negative_float, positive_float
 from tools.bus_budget import BudgetResult, Frame, analyse, highest_feasible_rate
+from umarm_errors import ConfigError, UmarmError
 
 
 def _attr(msg: cantools.database.can.Message, name: str) -> object | None:

@@ -21,7 +21,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 SECTIONS = ("result", "metrics", "timing", "system", "can", "node_faults", "scenario")
 # metrics.json keys that map to the common sections; every other key is the test's own figure

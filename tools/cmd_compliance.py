@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from host.errors import UmarmError
 from host.model import ArmModel, ModelState, load_arm
+from umarm_errors import UmarmError
 
 # One unit for J_c in the table and the JSON: kPa, like every pressure a user sees.
 JC_UNIT = ("m/N per kPa of leading pressure; rows [C00, C11, C22, C10, C20, C21], columns the 12 leading "

@@ -14,7 +14,7 @@ from pathlib import Path
 from cantools.database.can import c_source
 
 from dbc.protocol import load_protocol
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 E2E_HEADER = """\
 /* umarm end-to-end protection: alive counter + CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xor-out 0xFF)

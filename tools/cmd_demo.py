@@ -91,8 +91,8 @@ def demo_summary(run: Any, lost_after_cycles: int) -> dict[str, Any]:
 def _read_state(path: Path) -> tuple[dict[str, list[float]], list[str]]:
     """state.csv as columns of floats (empty cells -> nan) and the profile column (names) beside them.
     A log with no control cycles gives no columns."""
-    from host.errors import UmarmError
     from host.logging.state_log import read_state_log
+    from umarm_errors import UmarmError
 
     try:
         rows = read_state_log(path)
@@ -263,12 +263,12 @@ def run(args: argparse.Namespace) -> int:
     from bench.system import raised_priority, run_system
     from experiments.figure8 import figure8_task, tracking_start_s
     from host.config import HostConfig
-    from host.errors import UmarmError
     from host.logging.run_folder import RunFolder
     from host.logging.summary import write_summary
     from host.model.arm import load_arm
     from tools.progress import ProgressBar
     from tools.result_lines import verdict
+    from umarm_errors import UmarmError
 
     if not (math.isfinite(args.cycles) and args.cycles > 0):
         raise UmarmError(f"--cycles {args.cycles:g}: expected a positive number of loops")

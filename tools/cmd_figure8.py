@@ -18,11 +18,11 @@ from typing import Any
 
 from experiments.figure8 import METHODS, MethodRun, figure8_task, run_figure8, switch_times, tracking_start_s
 from experiments.ic_solvers import SolverConfig
-from host.errors import UmarmError
 from host.logging.run_folder import RunFolder
 from host.model import load_arm
 from tools.argtypes import non_negative_float, positive_float, positive_int
 from tools.plotting import add_plot_option, plot_folder, save_figure
+from umarm_errors import UmarmError
 
 GOALS = {"iterative_position_rmse_mm_max": 35.0, "iterative_compliance_error_max": 0.064,
          "iterative_updates_per_cycle_min": 1.0, "loop_rate_hz_min": 0.95 * 150.0}

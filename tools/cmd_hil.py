@@ -42,9 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.hil_case import run_case
-    from host.errors import UmarmError
     from host.scheduler import MAX_RATE_HZ
     from tools.progress import ProgressBar
+    from umarm_errors import UmarmError
 
     if args.rate_hz is not None and not 0 < args.rate_hz <= MAX_RATE_HZ:
         raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")

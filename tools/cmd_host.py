@@ -48,13 +48,13 @@ def run(args: argparse.Namespace) -> int:
     from host.app import HostApp
     from host.can_io import open_bus
     from host.config import load_host_config
-    from host.errors import UmarmError
     from host.logging.run_folder import RunFolder
     from host.model.arm import load_arm
     from host.pose_source import PoseSource
     from host.tasks.spec import load_task, parse_task
     from tools.progress import ProgressBar
     from tools.result_lines import figure_lines, verdict
+    from umarm_errors import UmarmError
 
     if not (0.0 < args.rate_hz <= MAX_RATE_HZ):
         raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")

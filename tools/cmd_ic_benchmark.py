@@ -19,10 +19,10 @@ import numpy as np
 
 from experiments.ic_benchmark import BenchmarkResult, run_benchmark
 from experiments.ic_solvers import SolverConfig
-from host.errors import UmarmError
 from host.model import load_arm
 from tools.argtypes import non_negative_int, positive_float, positive_int
 from tools.plotting import add_plot_option, plot_folder, save_figure
+from umarm_errors import UmarmError
 
 # compliance error as a fraction (0.0654 = 6.54 %), the unit of every JSON figure; the table shows %
 GOALS = {"iterative_compliance_error_max": 0.0654, "iterative_solve_time_ms_max": 5.0}

@@ -42,8 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dbc.protocol import load_protocol
     from host.can_io import open_bus
-    from host.errors import UmarmError
     from host.monitor_view import MonitorState, format_table
+    from umarm_errors import UmarmError
 
     if not (math.isfinite(args.refresh_s) and args.refresh_s > 0):
         raise UmarmError(f"--refresh-s {args.refresh_s:g}: expected a positive period in seconds")

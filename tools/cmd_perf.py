@@ -27,9 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.errors import UmarmError
     from host.model.arm import load_arm
     from host.perf import measure
+    from umarm_errors import UmarmError
 
     if args.iterations < 10:
         raise UmarmError(f"--iterations {args.iterations}: expected at least 10")

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from experiments.reconfig import IsotropyStudy, Workspace, isotropy_study, sample_workspace
-from host.errors import UmarmError
 from host.model import ArmModel, load_arm
 from tools.argtypes import non_negative_int, positive_int
 from tools.plotting import add_plot_option, plot_folder, save_figure
+from umarm_errors import UmarmError
 
 ARMS = ("baseline", "s_curve")
 GOALS = {"baseline_isotropy_max": 0.05, "s_curve_isotropy_min": 0.85}

@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import json
 
-from host.errors import UmarmError
 from node_emulator.config import load_config
 from node_emulator.step_response import OVERSHOOT_GOAL, SS_ERROR_GOAL_KPA, step_response
 from tools.argtypes import positive_float
+from umarm_errors import UmarmError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 DPI = 150  # every figure the CLI writes
 

@@ -29,11 +29,11 @@ from host.controller.dual_loop import DualLoop
 from host.controller.ic import ic_step
 from host.controller.ik import ik_step
 from host.controller.reference_model import evaluate_reference
-from host.errors import UmarmError
 from host.model.arm import LEADING_MUSCLES, ArmModel
 from host.tasks.compliance import vec
 from host.tasks.spec import Task
 from host.tasks.trajectory import min_jerk_scalar
+from umarm_errors import UmarmError
 
 SINGULAR_SEED_RAD = 2e-3
 

@@ -6,7 +6,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 # Run folders RunFolder.create made in this process (not ones that already existed), oldest first:
 # tools.cli removes those a failed command left empty (remove_empty_since).

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from host.controller.core import StepOutput
-from host.errors import UmarmError
 from host.tasks.compliance import vec
+from umarm_errors import UmarmError
 
 AXES = [f"{n}{k}" for n in ("q", "q_d") for k in range(12)]
 P = [f"{n}{i:02d}_kpa" for n in ("p", "p_cmd") for i in range(24)]

@@ -1,6 +1,6 @@
 """Errors the model raises for inputs a user (or the controller above it) can correct."""
 
-from host.errors import UmarmError
+from umarm_errors import UmarmError
 
 
 class ModelInputError(UmarmError):

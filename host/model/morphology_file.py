@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from host.errors import ConfigError
 from host.model.morphology import N_LINKS, N_UJOINTS, Link, Morphology, MuscleType, UJoint
+from umarm_errors import ConfigError
 
 ARMS_DIR = Path(__file__).resolve().parent / "arms"
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from host.errors import ConfigError
 from host.model.arm import ArmModel
 from host.tasks.spec import Task
+from umarm_errors import ConfigError
 
 REACH_MARGIN = 1.0 + 1e-9  # the hanging start pose is the fully stretched chain itself
 

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from host.errors import ConfigError
 from host.fields import Fields, read_toml
 from host.tasks.compliance import BUILTIN_PROFILES, ComplianceSchedule, Profile
 from host.tasks.trajectory import PLANES, Figure8, Hold, PointToPoint, Trajectory
+from umarm_errors import ConfigError
 
 MAX_TIP_SPEED_M_S = 0.5  # far above the arm's pneumatic bandwidth; beyond it a task is a typo
 

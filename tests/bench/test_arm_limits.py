@@ -19,12 +19,12 @@ from bench.system import run_system
 from dbc.names import FaultFlag, NodeState
 from dbc.protocol import load_protocol
 from experiments.figure8 import figure8_task
-from host.errors import ConfigError
 from host.model import load_arm
 from host.model.morphology_file import ARMS_DIR
 from node_emulator.config import load_config
 from plant.arm_plant import ArmPlant
 from plant.node_coupling import CyclicTargets, RegulatedPlant, node_config_for_arm
+from umarm_errors import ConfigError
 
 JOINT = 2  # the U-joint whose muscles 8..11 (nodes VALVE_09..12) get the lower maximum
 LOW_NODES = [4 * JOINT + k + 1 for k in range(4)]

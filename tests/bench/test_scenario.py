@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from bench.scenario import FAULT_TYPES, example_scenarios, load_scenario
-from host.errors import ConfigError
+from umarm_errors import ConfigError
 
 GOOD = """
 [scenario]

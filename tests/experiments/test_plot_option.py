@@ -91,7 +91,7 @@ def test_a_good_plot_folder_is_created_before_the_computation(command: str, tmp_
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root may write anywhere")
 def test_an_unwritable_folder_is_refused(tmp_path: Path) -> None:
-    from host.errors import UmarmError
+    from umarm_errors import UmarmError
 
     ro = tmp_path / "ro"
     ro.mkdir()

@@ -12,10 +12,10 @@ import pytest
 
 from experiments.replay import read_angles, read_trace, resolve_inputs, run_replay, sample_times
 from host.config import HostConfig, LoggingConfig
-from host.errors import UmarmError
 from host.model import load_arm
 from host.tasks import parse_task
 from tools.cli import main
+from umarm_errors import UmarmError
 
 ARM = load_arm("baseline")
 TASK = parse_task({"trajectory": {"kind": "point_to_point", "hold_s": 1.0, "waypoints": [

@@ -28,13 +28,13 @@ from bench.scenario import SCENARIO_DIR, load_scenario
 from host.config import load_host_config
 from host.controller.ic import IcConfig
 from host.controller.ik import IkConfig
-from host.errors import UmarmError
 from host.model.arm import load_arm
 from host.model.morphology_file import ARMS_DIR
 from host.tasks.spec import load_task, shipped_tasks
 from node_emulator.config import DEFAULT_PATH as NODE_PARAMS
 from node_emulator.config import load_config
 from tests.fuzz.common import BUDGET, STATS, Stats
+from umarm_errors import UmarmError
 
 # -- a minimal TOML writer (inline tables and arrays: every value the fuzz makes has a spelling) --------
 _BARE = re.compile(r"^[A-Za-z0-9_-]+$")

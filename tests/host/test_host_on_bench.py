@@ -171,7 +171,7 @@ def test_startup_times_out_naming_the_missing_nodes(tmp_path: Path) -> None:
 def test_unreachable_task_fails_at_startup_with_exit_2(tmp_path: Path) -> None:
     import json
 
-    from host.errors import ConfigError
+    from umarm_errors import ConfigError
 
     far = parse_task({"trajectory": {"kind": "hold", "duration_s": 2.0, "offset_m": [0.5, 0.0, 0.0]}},
                      "far.toml")

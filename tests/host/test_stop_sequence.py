@@ -66,7 +66,7 @@ def test_no_pair_difference_grows_and_limits_hold(p, lost, safe_kpa, vent, ramp)
 
 def test_vent_time_is_a_host_config_parameter() -> None:
     from host.config import parse_host_config
-    from host.errors import ConfigError
+    from umarm_errors import ConfigError
 
     assert parse_host_config({}, "t.toml").supervision.node_vent_s == 0.5  # the node's safe_after_s
     cfg = parse_host_config({"supervision": {"node_vent_s": 0.8, "stop_ramp_s": 0.0}}, "t.toml")

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.errors import ConfigError
 from host.tasks import BUILTIN_PROFILES, load_task, parse_task, shipped_tasks, unvec, vec
+from umarm_errors import ConfigError
 
 ORIGIN = np.array([0.0, 0.0, -1.0])
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.errors import UmarmError
 from host.model import ArmModel, EquilibriumError, ModelInputError
+from umarm_errors import UmarmError
 
 
 def test_check_q_names_the_axis_and_the_limit(baseline: ArmModel) -> None:

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from host.errors import ConfigError
 from host.model import builtin_arms, load_arm, parse_morphology
 from host.model.morphology_file import ARMS_DIR
+from umarm_errors import ConfigError
 
 BASELINE = ARMS_DIR / "baseline.toml"
 

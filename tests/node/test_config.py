@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from host.errors import ConfigError
 from node_emulator.config import DEFAULT_PATH, load_config
 from tools.cli import main
+from umarm_errors import ConfigError
 
 
 def test_packaged_config_loads_with_both_variants():

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from host.errors import UmarmError
 from plant.chambers import ChamberBank, GasParams
+from umarm_errors import UmarmError
 
 
 def test_closed_chamber_isothermal_pressure_rises_as_volume_shrinks() -> None:

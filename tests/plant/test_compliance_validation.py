@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pytest
 
-from host.errors import UmarmError
 from host.model import ArmModel
 from plant.compliance_validation import (
     ValidationConfig,
@@ -14,6 +13,7 @@ from plant.compliance_validation import (
     run_validation,
 )
 from tools.cli import main
+from umarm_errors import UmarmError
 
 
 def test_random_targets_are_feasible_and_hold_their_posture(arm: ArmModel) -> None:

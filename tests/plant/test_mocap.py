@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from host.errors import UmarmError
 from host.pose_format import HEADER_SIZE, MAGIC, MocapFormatError, MocapFrame, datagram_size, decode, encode
 from host.pose_source import PoseSource
 from plant.mocap_emulation import MocapConfig, MocapEmulator
 from plant.mocap_udp import MocapSender
+from umarm_errors import UmarmError
 
 
 def _frame(seq: int = 7) -> MocapFrame:

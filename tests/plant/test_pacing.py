@@ -2,8 +2,8 @@
 
 import pytest
 
-from host.errors import UmarmError
 from plant.pacing import run_lockstep, run_realtime
+from umarm_errors import UmarmError
 
 
 class FakeClock:

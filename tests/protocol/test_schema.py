@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from dbc.protocol import load_protocol
-from host.errors import ConfigError
+from umarm_errors import ConfigError
 
 
 def _write(tmp_path: Path, text: str) -> Path:

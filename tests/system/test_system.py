@@ -26,9 +26,9 @@ from bench.scenario import parse_scenario
 from bench.system import realtime_problem, run_system
 from dbc.protocol import load_protocol
 from host.config import HostConfig
-from host.errors import ConfigError, UmarmError
 from host.tasks import parse_task
 from tools.cmd_demo import REALTIME_LOST_AFTER_CYCLES
+from umarm_errors import ConfigError, UmarmError
 
 BASE = HostConfig()
 REALTIME_CFG = replace(BASE, supervision=replace(BASE.supervision,
