@@ -1,6 +1,6 @@
 """Bit-level length of a classic CAN data frame: the actual stuffed length of the bits on the wire.
 
-Why both this and the worst-case formula (``tools.bus_budget.frame_bits``): the budget must hold for any
+Why both this and the worst-case formula (``dbc.frame_length.frame_bits``): the budget must hold for any
 payload, so it assumes every stuffable bit pattern is the worst; a real bus carries the actual pattern,
 which is usually 5-15 % shorter. The wire model can use either (``stuffing = "worst" | "actual"``);
 measured load with ``actual`` is what a bus analyser would show, ``worst`` is the bound.

@@ -13,7 +13,7 @@ through one ``Wire``:
   delivered at the end of that time; a frame already on the wire is never pre-empted.
 
 Frame length (``stuffing``): ``"worst"`` uses the worst-case stuffed length of
-``tools.bus_budget.frame_bits`` (the same bound the budget uses, so measured load can be compared with
+``dbc.frame_length.frame_bits`` (the same bound the budget uses, so measured load can be compared with
 ``bus-report`` line by line); ``"actual"`` counts the stuff bits of the frame's real bit pattern
 (``bench.bitstuff``), which is what a bus analyser would measure.
 
@@ -40,7 +40,7 @@ import can
 import numpy as np
 
 from bench.bitstuff import actual_frame_bits
-from tools.bus_budget import frame_bits
+from dbc.frame_length import frame_bits
 
 STUFFING_MODES = ("worst", "actual")
 ERROR_FRAME_BITS = 20  # error flag 6 + error delimiter 8 + worst superposition 6 (IFS follows the frame)

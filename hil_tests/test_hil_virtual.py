@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from bench.traces import counter_gaps, first_sent
+from dbc.frame_length import frame_bits
 from dbc.names import EmcyErrorCode, NodeState
 from hil_tests.lockstep import (
     EPS,
@@ -34,7 +35,6 @@ from hil_tests.lockstep import (
     node_states_at_end,
     run_cycle_deadline,
 )
-from tools.bus_budget import frame_bits
 
 CASES = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
 EMCY_02 = 0x082

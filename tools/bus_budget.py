@@ -25,21 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dbc.frame_length import frame_bits
+
 _EPS = 1e-9  # relative slack on ceil(): (t + J) / T that is an integer in exact arithmetic stays one
-
-
-def frame_bits(dlc: int, extended: bool = False) -> int:
-    """Worst-case bits of a classic data frame with ``dlc`` bytes, stuffing and 3-bit interframe space.
-
-    Davis et al. 2007 eq. (2)/(3): 8n + 47 + floor((34 + 8n - 1) / 4) for 11-bit IDs (135 for 8 bytes),
-    8n + 67 + floor((54 + 8n - 1) / 4) for 29-bit IDs. Only the 34 (54) stuffable header bits and the
-    payload can be stuffed, at most one bit per 4 after the first 5.
-    """
-    if not 0 <= dlc <= 8:
-        raise ValueError(f"classic CAN DLC must be 0..8, got {dlc}")
-    if extended:
-        return 8 * dlc + 67 + (54 + 8 * dlc - 1) // 4
-    return 8 * dlc + 47 + (34 + 8 * dlc - 1) // 4
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from bench.bitstuff import actual_frame_bits, crc15, stuffable_bits
 from bench.frames import FrameTable
 from bench.wire import Wire
+from dbc.frame_length import frame_bits
 from dbc.names import status_name
 from dbc.protocol import Protocol
-from tools.bus_budget import frame_bits
 
 
 def _frame(fid: int, dlc: int = 8) -> can.Message:

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from tools.bus_budget import Frame, analyse, frame_bits, highest_feasible_rate
+from dbc.frame_length import frame_bits
+from tools.bus_budget import Frame, analyse, highest_feasible_rate
 from tools.cli import main
 
 
