@@ -33,6 +33,7 @@ import numpy as np
 
 from bench.bus_side import BenchBus
 from bench.frames import NODES_TO_HOST
+from bench.node_coupling import bank_for_arm
 from bench.scenario import Scenario
 from host.model import ArmModel
 from host.pose_format import MocapFrame
@@ -40,7 +41,6 @@ from node_emulator.config import load_config
 from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig, MocapEmulator
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import bank_for_arm
 from plant.pacing import PacingReport, run_lockstep, run_realtime
 from umarm_errors import UmarmError
 

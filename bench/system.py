@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bench.node_coupling import node_config_for_arm
 from bench.runner import BenchRunner, EmulatedArm
 from bench.scenario import Scenario, load_scenario
 from dbc.protocol import load_protocol
@@ -62,7 +63,6 @@ from host.scheduler import MAX_RATE_HZ
 from host.tasks.spec import Task, load_task
 from host.unix_bus import UnixDatagramBus
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import node_config_for_arm
 from umarm_errors import UmarmError
 
 Progress = Callable[[float, float], None]  # (task seconds done, task seconds in all)

@@ -12,11 +12,11 @@ import time
 
 import numpy as np
 
+from bench.node_coupling import CyclicTargets
 from bench.traces import host_ids
 from dbc.names import NodeState
 from dbc.protocol import load_protocol
 from host.can_io import open_bus
-from plant.node_coupling import CyclicTargets
 
 
 def run(interface: str, channel: str, seconds: float, pressure_kpa: float = 100.0,

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from bench.node_coupling import NodeDrivenPlant, RegulatedPlant
 from host.model import load_arm
 from host.pose_source import PoseSource
 from node_emulator.regulator import REGULATE
@@ -27,7 +28,6 @@ from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig
 from plant.mocap_stream import MocapStream
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import NodeDrivenPlant, RegulatedPlant
 from plant.pacing import run_lockstep, run_realtime
 
 

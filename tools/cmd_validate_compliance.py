@@ -3,7 +3,7 @@
 Prints a per-case table (or ``--json``), optionally writes the paper-style figure (``--plot DIR`` writes
 ``compliance_validation.png`` into DIR, like every ``--plot`` of the CLI), and exits
 1 when the mean relative error misses the goal (0.05), so CI can gate on it. The experiment itself is
-``plant.compliance_validation``; this module only parses, prints and plots.
+``experiments.compliance_validation``; this module only parses, prints and plots.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _config(args: argparse.Namespace):
-    from plant.compliance_validation import ValidationConfig
+    from experiments.compliance_validation import ValidationConfig
 
     extra = {} if args.displacement_mm is None else {"displacement_m": args.displacement_mm * 1e-3}
     return ValidationConfig.for_source(args.source, cases=args.cases, directions=args.directions,
@@ -44,8 +44,8 @@ def _config(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiments.compliance_validation import run_validation
     from host.model import load_arm
-    from plant.compliance_validation import run_validation
 
     cfg = _config(args)
     arm = load_arm(args.arm)

@@ -16,14 +16,14 @@ class BenchHost:
     """A minimal in-process host driving a BenchBus lock-step: real DBC senders and a checking receiver.
 
     Not the umarm host (that one is tested against the bench in hil_tests/); just the cyclic traffic
-    the bench tests need, from ``plant.node_coupling.CyclicTargets`` (SYNC + 5 targets per cycle,
+    the bench tests need, from ``bench.node_coupling.CyclicTargets`` (SYNC + 5 targets per cycle,
     encoded through the DBC) with its automatic NMT START off: the tests script the node states, so
     NMT goes out only when they call ``nmt`` (``start`` does it once the nodes have booted).
     """
 
     def __init__(self, bench, proto: Protocol, volume_ml: float = 100.0) -> None:
+        from bench.node_coupling import CyclicTargets
         from node_emulator.chamber import FixedVolumeChamber
-        from plant.node_coupling import CyclicTargets
 
         self.bench = bench
         self.proto = proto

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.node_coupling import CyclicTargets, RegulatedPlant, node_config_for_arm
 from bench.runner import EmulatedArm
 from bench.system import run_system
 from dbc.names import FaultFlag, NodeState
@@ -23,7 +24,6 @@ from host.model import load_arm
 from host.model.morphology_file import ARMS_DIR
 from node_emulator.config import load_config
 from plant.arm_plant import ArmPlant
-from plant.node_coupling import CyclicTargets, RegulatedPlant, node_config_for_arm
 from umarm_errors import ConfigError
 
 JOINT = 2  # the U-joint whose muscles 8..11 (nodes VALVE_09..12) get the lower maximum

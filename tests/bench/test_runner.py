@@ -14,6 +14,7 @@ import can
 import numpy as np
 import pytest
 
+from bench.node_coupling import CyclicTargets
 from bench.runner import BenchRunner, EmulatedArm
 from bench.scenario import parse_scenario
 from dbc.names import NodeState
@@ -22,7 +23,6 @@ from host.model import load_arm
 from host.pose_source import PoseSource
 from plant.mocap_emulation import MocapConfig
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import CyclicTargets
 
 
 @pytest.fixture(scope="module")

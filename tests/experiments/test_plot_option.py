@@ -20,7 +20,7 @@ PLOTTING = {
     "ic-benchmark": (["--transitions", "1"], "tools.cmd_ic_benchmark", "run_benchmark", "ic_benchmark.png"),
     "reconfig": ([], "tools.cmd_reconfig", "isotropy_study", "reconfig.png"),
     "replay": (["some_run"], "tools.cmd_replay", "run_replay", "replay.png"),
-    "validate-compliance": (["--source", "ideal"], "plant.compliance_validation", "run_validation",
+    "validate-compliance": (["--source", "ideal"], "experiments.compliance_validation", "run_validation",
                             "compliance_validation.png"),
 }
 

@@ -14,12 +14,12 @@ import time
 import can
 import numpy as np
 
+from bench.node_coupling import bank_for_arm
 from dbc.names import split_name
 from host.model.arm import ArmModel
 from host.pose_format import MocapFrame
 from node_emulator.chamber import FixedVolumeChamber
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import bank_for_arm
 
 
 class Bench(threading.Thread):

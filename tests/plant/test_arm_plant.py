@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from experiments.compliance_validation import ValidationConfig, random_feasible_target
 from host.model import N_AXES, N_MUSCLES, ArmModel, builtin_arms, load_arm
 from plant.arm_plant import ArmPlant
-from plant.compliance_validation import ValidationConfig, random_feasible_target
 from umarm_errors import UmarmError
 
 

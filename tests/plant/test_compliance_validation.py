@@ -5,13 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from host.model import ArmModel
-from plant.compliance_validation import (
+from experiments.compliance_validation import (
     ValidationConfig,
     force_directions,
     random_feasible_target,
     run_validation,
 )
+from host.model import ArmModel
 from tools.cli import main
 from umarm_errors import UmarmError
 
@@ -78,7 +78,7 @@ def test_cli_json_has_the_documented_keys(tmp_path, capsys) -> None:
 def test_plot_names_e1_e2_and_the_force(tmp_path, monkeypatch) -> None:
     """The figure is inspected before saving: each panel says what e1, e2 are and how large the force is."""
     import tools.cmd_validate_compliance as cmd
-    from plant.compliance_validation import CaseResult, DirectionResult, ValidationResult
+    from experiments.compliance_validation import CaseResult, DirectionResult, ValidationResult
 
     plane = [[0.6, 0.8, 0.0], [-0.8, 0.6, 0.0]]
     c1, c2 = 0.02, 0.01  # m/N along e1, e2

@@ -2,10 +2,10 @@
 
 import numpy as np
 
+from bench.node_coupling import NodeDrivenPlant, RegulatedPlant
 from dbc.names import NmtCommand, NodeState
 from host.model import ArmModel
 from plant.arm_plant import ArmPlant
-from plant.node_coupling import NodeDrivenPlant, RegulatedPlant
 
 
 def test_regulators_hold_the_target_pressures_in_the_moving_chambers(arm: ArmModel) -> None:
@@ -54,9 +54,9 @@ def test_plant_with_nodes_is_deterministic_in_lockstep(arm: ArmModel) -> None:
 
 def test_cyclic_targets_options_and_no_burst_after_a_pause() -> None:
     """auto_start off sends no NMT; pressures None sends SYNC only; missed cycles are skipped, not bursted."""
+    from bench.node_coupling import CyclicTargets
     from dbc.names import NMT, SYNC
     from dbc.protocol import load_protocol
-    from plant.node_coupling import CyclicTargets
 
     proto = load_protocol()
     ids = {name: proto.message(name).frame_id for name in (NMT, SYNC)}

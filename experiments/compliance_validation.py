@@ -34,9 +34,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from bench.node_coupling import RegulatedPlant
 from host.model import LEADING_MUSCLES, N_AXES, ArmModel
 from plant.arm_plant import ArmPlant
-from plant.node_coupling import RegulatedPlant
 from umarm_errors import UmarmError
 
 GOAL_MEAN_RELATIVE_ERROR = 0.05

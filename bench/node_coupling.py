@@ -8,6 +8,10 @@ and their volume change. The plant never sees a valve, the nodes never see the a
 Frames: ``receive`` hands a bus frame to the bank (dispatch by ID inside the bank), ``drain`` returns
 what the nodes sent. Whoever owns the bus (the bench, ``bench.runner.EmulatedArm``, or ``CyclicTargets``
 for experiments that only need pressures held) moves them; the plant has no bus of its own.
+
+Why in bench/ (it was plant/node_coupling.py): it joins the plant with the node emulation and the
+protocol, which is the bench's job; the plant layer itself imports neither (pyproject.toml
+``[tool.importlinter]``).
 """
 
 from __future__ import annotations
