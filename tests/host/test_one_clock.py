@@ -55,6 +55,7 @@ def test_the_allowance_list_is_not_stale() -> None:
 
 
 def test_host_never_imports_the_bench() -> None:
+    """Also part of the import contract (tests/test_import_contract.py); kept for hil_tests, outside it."""
     bench_side = ("bench", "node_emulator", "plant", "hil_tests", "tools", "experiments")
     offenders = []
     for rel, tree in _modules():
