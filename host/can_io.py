@@ -19,16 +19,12 @@ import can
 from dbc.names import ESTOP, N_TARGET_FRAMES, NMT, SYNC, EstopReason, NmtCommand, targets_name
 from dbc.protocol import Protocol
 from host.supervision import NodeSupervisor
-from umarm_errors import UmarmError
+from umarm_errors import BusError
 
 # Interfaces umarm ships itself, constructed by open_bus directly rather than through python-can's
 # ``can.interface`` entry point: that would need a re-install to take effect and would make python-can
 # import host code behind the host's back; here the spec parser and the error messages stay in one place.
 LOCAL_INTERFACES = ("unix",)
-
-
-class BusError(UmarmError):
-    """A bus that cannot be opened or written (bad spec, missing interface, device down)."""
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,6 @@ the node emulation and the plant can raise them without importing the host), and
 ``host.errors`` on other branches keeps working. New code imports ``umarm_errors``.
 """
 
-from umarm_errors import ConfigError, UmarmError, one_line
+from umarm_errors import BusError, ConfigError, UmarmError, one_line
 
-__all__ = ["ConfigError", "UmarmError", "one_line"]
+__all__ = ["BusError", "ConfigError", "UmarmError", "one_line"]

@@ -53,7 +53,7 @@ class LockstepResult:
         return {**{k: m[k] for k in keys}, "cycles": m["scored_cycles"]}
 
 
-def run_lockstep(
+def run_quasi_static(
     arm: ArmModel,
     task: Task,
     seconds: float | None = None,

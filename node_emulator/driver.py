@@ -22,11 +22,7 @@ import can
 from node_emulator.bank import NodeBank
 from node_emulator.chamber import FixedVolumeChamber
 from node_emulator.volumes import standalone_volumes_ml
-from umarm_errors import UmarmError
-
-
-class BusError(UmarmError):
-    """The CAN bus could not be opened or written."""
+from umarm_errors import BusError, UmarmError
 
 
 def open_bus(interface: str = "virtual", channel: str = "umarm", **kwargs: object) -> can.BusABC:

@@ -37,11 +37,11 @@ def run(args: argparse.Namespace) -> int:
     result = measure(arm, iterations=args.iterations, rate_hz=args.rate_hz, warmup=min(100, args.iterations))
     if args.lockstep:
         from experiments.figure8 import tracking_start_s
-        from host.lockstep import run_lockstep
+        from host.lockstep import run_quasi_static
         from host.tasks.spec import load_task
 
         task = load_task(args.lockstep)
-        run_ = run_lockstep(arm, task, rate_hz=args.rate_hz)
+        run_ = run_quasi_static(arm, task, rate_hz=args.rate_hz)
         after = tracking_start_s(task)
         result["lockstep"] = {"task": task.name, "after_s": after, **run_.figures(after)}
     if args.json:

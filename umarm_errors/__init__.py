@@ -35,3 +35,11 @@ def one_line(text: str) -> str:
 
 class ConfigError(UmarmError):
     """A configuration or data file (morphology, task, scenario, DBC) is malformed or contradictory."""
+
+
+class BusError(UmarmError):
+    """A bus that cannot be opened or written (bad spec, missing interface, device down).
+
+    Here, not in ``host.can_io``, because the host and the node emulation's standalone driver
+    (``node_emulator.driver``) both open buses and must not import each other.
+    """

@@ -24,9 +24,9 @@ RATE = 150.0
 DT = 1.0 / RATE
 
 
-def run_lockstep(task_table: dict, seconds: float, cfg: ControllerConfig | None = None):
+def run_task(task_table: dict, seconds: float, cfg: ControllerConfig | None = None):
     task = parse_task(task_table, "test-task")
-    res = lockstep.run_lockstep(
+    res = lockstep.run_quasi_static(
         ARM, task, seconds, cfg or ControllerConfig(measured_compliance_every=0), RATE
     )
     ctl = res.controller
@@ -46,7 +46,7 @@ STATIC = {
 
 
 def test_converges_on_static_position_and_compliance() -> None:
-    _ctl, log, q, p = run_lockstep(STATIC, 5.0)
+    _ctl, log, q, p = run_task(STATIC, 5.0)
     out = log[-1]
     tip = ARM.tip_position(q)
     assert np.linalg.norm(tip - out.x_d) < 1e-3  # metres
@@ -101,7 +101,7 @@ FIG8 = {
 
 
 def test_follows_a_figure8_with_compliance_switching() -> None:
-    _ctl, log, _, _ = run_lockstep(FIG8, 8.5, ControllerConfig(measured_compliance_every=5))
+    _ctl, log, _, _ = run_task(FIG8, 8.5, ControllerConfig(measured_compliance_every=5))
     moving = [o for o in log if o.t > 2.5]
     err = np.array([np.linalg.norm(o.x - o.x_d) for o in moving])
     rmse = float(np.sqrt(np.mean(err**2)))
