@@ -212,9 +212,9 @@ def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "
     written to ``hil.json`` in the run folder. The options replace the file's choices."""
     from bench.scenario import load_scenario
     from bench.system import run_system
-    from host.logging.run_folder import RunFolder
-    from host.logging.summary import write_summary
     from host.model.arm import load_arm
+    from host.runlog.run_folder import RunFolder
+    from host.runlog.summary import write_summary
 
     sc = load_scenario(path)
     case = parse_case(sc, str(path))
@@ -243,8 +243,8 @@ def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "
 def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
     """The figures of ``KEYS`` (less the expectations) from a finished ``SystemRun``."""
     from bench.traces import read_trace
-    from host.logging.can_trace import trace_digest
     from host.model.arm import load_arm
+    from host.runlog.can_trace import trace_digest
 
     s = res.summary
     bench = json.loads(Path(res.bench_report).read_text(encoding="utf-8"))

@@ -20,7 +20,7 @@ Two clocks (docs/bench.md):
   bus (AF_UNIX datagrams, ``host.unix_bus``) in a private temporary directory and the pose on a loopback
   UDP port: transport, process boundaries and wake-up latency are real, and so is the machine's load.
 
-Run folder (``host.logging.run_folder.RunFolder``): the host's files (``can_trace.asc``, ``state.csv``,
+Run folder (``host.runlog.run_folder.RunFolder``): the host's files (``can_trace.asc``, ``state.csv``,
 ``run.rrd``, ``events.log``, ``summary.json``) plus ``bench_report.json`` and ``bench_trace.asc`` (the
 bench's view of the bus: the wire's in virtual time, the child process's on ``unix:`` in real time, each
 on one clock); ``summary.json`` gains a
@@ -55,10 +55,10 @@ from dbc.protocol import load_protocol
 from host.app import HostApp
 from host.can_io import open_bus
 from host.config import HostConfig
-from host.logging.run_folder import RunFolder
-from host.logging.summary import write_summary
 from host.model.arm import ArmModel, load_arm
 from host.pose_source import PoseSource
+from host.runlog.run_folder import RunFolder
+from host.runlog.summary import write_summary
 from host.scheduler import MAX_RATE_HZ
 from host.tasks.spec import Task, load_task
 from host.unix_bus import UnixDatagramBus
@@ -202,7 +202,7 @@ def bench_child_main(spec_path: str) -> int:
         sender = MocapSender(spec["pose_port"])
         bus = open_bus(f"unix:{spec['bus_dir']}", emulated.bus.protocol.bitrate)
         if spec.get("trace_path"):
-            from host.logging.can_trace import CanTrace
+            from host.runlog.can_trace import CanTrace
 
             trace = CanTrace(Path(spec["trace_path"]))
         runner = BenchRunner(emulated, bus, sender, trace)
@@ -357,7 +357,7 @@ def _write_bus_trace(path: Path, transmissions: list[Any]) -> None:
     """Every frame the wire carried, at its delivery instant (the bus's own view, as an analyser's)."""
     import can
 
-    from host.logging.can_trace import CanTrace
+    from host.runlog.can_trace import CanTrace
 
     trace = CanTrace(path)
     try:

@@ -27,9 +27,9 @@ from experiments.global_compliance import GlobalDeCompliance
 from experiments.ic_solvers import SolverConfig
 from host.config import HostConfig
 from host.fields import read_toml
-from host.logging.state_log import read_state_log
 from host.metrics import headline
 from host.model import ArmModel
+from host.runlog.state_log import read_state_log
 from host.tasks.spec import Task, parse_task, resolve_task_path
 from umarm_errors import UmarmError
 

@@ -38,8 +38,8 @@ from bench.frames import HOST_TO_NODES, FrameTable
 from dbc.names import N_NODES, SYNC, TARGET_SIGNALS, slot_muscle
 from dbc.protocol import Protocol, load_protocol
 from host.controller.config import PROTOCOL_MAX_KPA
-from host.logging.state_log import read_state_log
 from host.model import ArmModel
+from host.runlog.state_log import read_state_log
 from umarm_errors import UmarmError
 
 SOURCES = ("regulators", "ideal")

@@ -42,7 +42,7 @@ from typing import Any
 import can
 
 from hil_tests.netns import GROUP, PrivateNetwork
-from host.logging.summary import write_summary
+from host.runlog.summary import write_summary
 
 BENCH_READY = "umarm bench: running on"
 HIL_RATE_HZ = 150.0  # the deployed control rate

@@ -119,7 +119,7 @@ def test_nominal_compliance_switch_raises_the_pressures(cases: CaseRunner) -> No
 
 
 def case_state(case: Case) -> dict:
-    from host.logging.state_log import read_state_log
+    from host.runlog.state_log import read_state_log
 
     rows = read_state_log(Path(case.figures["run_dir"]) / "state.csv")
     return {

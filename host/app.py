@@ -39,13 +39,13 @@ from dbc.protocol import Protocol
 from host.can_io import TxRx
 from host.config import HostConfig
 from host.controller.core import Controller, ControllerFaultError, Measurement, StepOutput
-from host.logging.can_trace import CanTrace
-from host.logging.run_folder import RunFolder
-from host.logging.state_log import StateLog
-from host.logging.summary import write_summary
 from host.metrics import RunMetrics
 from host.model.arm import ArmModel
 from host.pose_source import PoseSource
+from host.runlog.can_trace import CanTrace
+from host.runlog.run_folder import RunFolder
+from host.runlog.state_log import StateLog
+from host.runlog.summary import write_summary
 from host.scheduler import Scheduler, Tick
 from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
 from host.supervision import NodeSupervisor, node_fault_report, state_name
@@ -118,7 +118,7 @@ class HostApp:
         self.state_log = StateLog(run_folder.state_log) if run_folder and not listen_only else None
         self.recording = None
         if run_folder and cfg.logging.rrd and not listen_only:
-            from host.logging.recording import Recording
+            from host.runlog.recording import Recording
 
             self.recording = Recording(run_folder.recording, cfg.logging.rrd_every)
         self._events_fh = run_folder.events_log.open("w") if run_folder else None

@@ -194,7 +194,7 @@ def _host_cycle_timing(arm: ArmModel, task, cfg: ControllerConfig, rate_hz: floa
     from dbc.names import status_name
     from dbc.protocol import load_protocol
     from host.can_io import TxRx
-    from host.logging.can_trace import CanTrace
+    from host.runlog.can_trace import CanTrace
     from host.supervision import NodeSupervisor, SupervisionConfig
 
     proto = load_protocol()

@@ -58,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_RUN_FOLDER = "host.logging.run_folder"
+_RUN_FOLDER = "host.runlog.run_folder"
 
 
 def _run_folders_created() -> int:
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         args = sub.parse_args(argv[1:])
     except SystemExit as exc:  # --help (0) or a bad option (2, one line): the code, as from a run
         return exc.code if isinstance(exc.code, int) else 2
-    # Run folders are made by host.logging.run_folder, imported only by the commands that record
+    # Run folders are made by host.runlog.run_folder, imported only by the commands that record
     # something (importing it here would load python-can and numpy for every ``umarm --help``).
     mark = _run_folders_created()
     code = 1  # a traceback leaves exit code 1

@@ -58,11 +58,11 @@ def run(args: argparse.Namespace) -> int:
     from bench.runner import BenchRunner, EmulatedArm
     from bench.scenario import load_scenario
     from host.can_io import open_bus
-    from host.logging.can_trace import CanTrace
-    from host.logging.run_folder import RunFolder
-    from host.logging.summary import write_summary
     from host.model import load_arm
     from host.pose_source import parse_pose_url
+    from host.runlog.can_trace import CanTrace
+    from host.runlog.run_folder import RunFolder
+    from host.runlog.summary import write_summary
     from plant.mocap_udp import MocapSender
     from umarm_errors import UmarmError
 

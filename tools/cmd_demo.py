@@ -91,7 +91,7 @@ def demo_summary(run: Any, lost_after_cycles: int) -> dict[str, Any]:
 def _read_state(path: Path) -> tuple[dict[str, list[float]], list[str]]:
     """state.csv as columns of floats (empty cells -> nan) and the profile column (names) beside them.
     A log with no control cycles gives no columns."""
-    from host.logging.state_log import read_state_log
+    from host.runlog.state_log import read_state_log
     from umarm_errors import UmarmError
 
     try:
@@ -263,9 +263,9 @@ def run(args: argparse.Namespace) -> int:
     from bench.system import raised_priority, run_system
     from experiments.figure8 import figure8_task, tracking_start_s
     from host.config import HostConfig
-    from host.logging.run_folder import RunFolder
-    from host.logging.summary import write_summary
     from host.model.arm import load_arm
+    from host.runlog.run_folder import RunFolder
+    from host.runlog.summary import write_summary
     from tools.progress import ProgressBar
     from tools.result_lines import verdict
     from umarm_errors import UmarmError

@@ -18,8 +18,8 @@ from typing import Any
 
 from experiments.figure8 import METHODS, MethodRun, figure8_task, run_figure8, switch_times, tracking_start_s
 from experiments.ic_solvers import SolverConfig
-from host.logging.run_folder import RunFolder
 from host.model import load_arm
+from host.runlog.run_folder import RunFolder
 from tools.argtypes import non_negative_float, positive_float, positive_int
 from tools.plotting import add_plot_option, plot_folder, save_figure
 from umarm_errors import UmarmError

@@ -48,9 +48,9 @@ def run(args: argparse.Namespace) -> int:
     from host.app import HostApp
     from host.can_io import open_bus
     from host.config import load_host_config
-    from host.logging.run_folder import RunFolder
     from host.model.arm import load_arm
     from host.pose_source import PoseSource
+    from host.runlog.run_folder import RunFolder
     from host.tasks.spec import load_task, parse_task
     from tools.progress import ProgressBar
     from tools.result_lines import figure_lines, verdict

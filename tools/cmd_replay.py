@@ -21,8 +21,8 @@ import numpy as np
 
 from experiments.replay import SOURCES, ReplayResult, run_replay, skeleton_points
 from experiments.replay_recording import write_replay_recording
-from host.logging import RunFolder, write_summary
 from host.model import load_arm
+from host.runlog import RunFolder, write_summary
 from tools.plotting import add_plot_option, plot_folder, save_figure
 
 

@@ -184,7 +184,7 @@ def test_a_run_that_stopped_during_start_up_still_plots(tmp_path) -> None:
 
     import tools.cmd_figure8 as cmd
     from experiments.figure8 import MethodRun, Series, read_series_or_empty
-    from host.logging.state_log import StateLog
+    from host.runlog.state_log import StateLog
 
     log = StateLog(tmp_path / "state.csv")  # the host's writer, closed before any cycle
     log.close()

@@ -17,8 +17,8 @@ from pathlib import Path
 HOST = Path(__file__).resolve().parents[2] / "host"
 ALLOWED = {
     "unix_bus.py": "a python-can interface: the transport's wall-clock frame stamps and peer refresh",
-    "logging/run_folder.py": "the run folder is named after the UTC time it was made",
-    "logging/can_trace.py": "the ASC header names the wall-clock measurement start",
+    "runlog/run_folder.py": "the run folder is named after the UTC time it was made",
+    "runlog/can_trace.py": "the ASC header names the wall-clock measurement start",
     "perf.py": "umarm perf measures CPU time",
 }
 CLOCK_MODULES = {"time", "datetime"}

@@ -131,7 +131,7 @@ def _synthetic_state(path: Path, seconds: float = 12.0, switch_s: float = 8.0) -
     profile switch at ``switch_s`` and pressures whose measured value lags the commanded one."""
     import csv
 
-    from host.logging.state_log import COLUMNS
+    from host.runlog.state_log import COLUMNS
 
     n = int(seconds * 150)
     with path.open("w", newline="") as fh:
