@@ -73,6 +73,7 @@ VIOLATIONS = [
     ("host/scheduler.py", "import bench.wire", "layers", "host.scheduler -> bench.wire"),
     ("plant/chambers.py", "import node_emulator.bank", "layers", "plant.chambers -> node_emulator.bank"),
     ("bench/wire.py", "import tools.bus_budget", "layers", "bench.wire -> tools.bus_budget"),
+    ("tools/cli.py", "import benchmarks.wakeup", "layers", "tools.cli -> benchmarks.wakeup"),
     ("host/model/__init__.py", "import host.controller", "model-is-self-contained",
      "host.model -> host.controller"),
     ("node_emulator/valve.py", "import host.supervision", "node-emulator-takes-only-the-model-of-host",

@@ -1,6 +1,6 @@
 """Benchmark: median time of one evaluation of K_q, C_x and J_c (the host's per-cycle model cost).
 
-Run: ``python tools/bench_model.py [--n 3000] [--arm baseline]``. Prints figures; asserts nothing, because
+Run: ``python -m benchmarks.model_speed [--n 3000] [--arm baseline]``. Prints figures; asserts nothing:
 wall-clock speed on a shared 2-core machine is a measurement, not a test. The goal in issue #2 is a
 median of at most 200 us for ``ArmModel.evaluate`` (FK, J, K_q with gravity, C_q, C_x, J_c, principal
 compliances and energies together).

@@ -1,6 +1,6 @@
 """Plant speed figures: real-time factors of the plant alone and of the plant with the 24 node emulators.
 
-Run: ``python tools/bench_plant.py [--seconds 5] [--arm baseline]``. Prints, for MuJoCo timesteps of 2 ms
+Run: ``python -m benchmarks.plant_speed [--seconds 5] [--arm baseline]``. Prints, for MuJoCo timesteps of 2 ms
 and 1 ms (implicitfast):
   * plant alone, lock-step, 24 chambers integrating (valves shut, sealed gas compressing) - goal >= 20x;
   * plant alone, lock-step, ideal pressure sources;

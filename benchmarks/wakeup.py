@@ -1,6 +1,6 @@
 """Real-time wake-up lateness of a 150 Hz cycle: the old blocking host loop against the asyncio host's.
 
-Run: ``python tools/bench_wakeup.py [--seconds 5] [--rate-hz 150]``. Three loops on absolute deadlines,
+Run: ``python -m benchmarks.wakeup [--seconds 5] [--rate-hz 150]``. Three loops on absolute deadlines,
 each for ``--seconds``, one JSON line each: lateness p50 / p99 / max in microseconds and the CPU share of
 one core the loop used:
 

@@ -1,4 +1,4 @@
-"""Speed figures of the node bank (printed, never asserted in tests): ``python -m node_emulator.benchmark``.
+"""Speed figures of the node bank (printed, never asserted in tests): ``python -m benchmarks.node_bank_speed``
 
 Measures, on this machine, the cost the plant pays per lock-step: ``NodeBank.advance`` for all 24 nodes
 at a 1 ms plant step, the frame path of one 150 Hz bus cycle (5 target frames + SYNC in, 24 status

@@ -1,6 +1,6 @@
 """Whole-system speed and timing: the demo's figure-8 in virtual time and in real time.
 
-Run: ``python tools/bench_system.py [--seconds 10] [--repeat 2] [--clock virtual,realtime]``. Each run is
+Run: ``python -m benchmarks.system_speed [--seconds 10] [--repeat 2] [--clock virtual,realtime]``. Each run is
 the shipped figure-8 (one 8 s loop) through ``bench.system.run_system`` for ``--seconds`` of control and
 prints one JSON line: clock, exit code, control cycles, deadline misses, skipped cycles, host compute and
 lateness p99, achieved loop rate, wire load, simulated seconds per wall second (virtual time) or the

@@ -1,6 +1,6 @@
 """Per-frame cost of the protocol path in Python (prints figures; not a test, no assertions).
 
-Run: ``python tests/protocol/bench_protocol.py``. The host's budget per 6.67 ms cycle is ~7 encodes
+Run: ``python -m benchmarks.protocol_speed``. The host's budget per 6.67 ms cycle is ~7 encodes
 (SYNC + 5 targets + the odd NMT) and ~30 decodes (24 status + heartbeats + EMCY).
 """
 
