@@ -37,7 +37,7 @@ from node_emulator.hardware import NodeHardware
 from umarm_errors import UmarmError
 
 
-class BenchError(UmarmError):
+class NodeBankError(UmarmError):
     """A bench-side request that cannot be honoured (unknown node, bad pressure array)."""
 
 
@@ -124,10 +124,10 @@ class NodeBank:
         """
         p = np.asarray(chamber_gauge_pa, dtype=float)
         if p.shape != (self.n,) or not math.isfinite(p.sum()):  # one reduction: NaN/inf anywhere
-            raise BenchError(f"chamber_gauge_pa must be {self.n} finite gauge pressures in Pa, "
+            raise NodeBankError(f"chamber_gauge_pa must be {self.n} finite gauge pressures in Pa, "
                              f"got shape {p.shape}")
         if not math.isfinite(dt) or dt < 0:  # math, not numpy: a scalar check on every plant step
-            raise BenchError(f"dt must be a finite time step >= 0 s, got {dt!r}")
+            raise NodeBankError(f"dt must be a finite time step >= 0 s, got {dt!r}")
         hw = self.hardware
         mdot = hw.advance(self.time, dt, p)
         self.time += dt
@@ -170,7 +170,7 @@ class NodeBank:
 
     def node(self, nn: int) -> NodeFirmware:
         if not 1 <= nn <= self.n:
-            raise BenchError(f"node number {nn!r} outside 1..{self.n}")
+            raise NodeBankError(f"node number {nn!r} outside 1..{self.n}")
         return self.nodes[nn - 1]
 
     # -- bench fault injection -------------------------------------------------------------------------
@@ -216,6 +216,6 @@ class NodeBank:
     def set_supply_kpa(self, kpa: float, nn: int | None = None) -> None:
         """Change the supply gauge pressure of one node (or of all with ``nn=None``)."""
         if not np.isfinite(kpa) or kpa < 0:
-            raise BenchError(f"supply pressure must be a finite gauge pressure >= 0 kPa, got {kpa!r}")
+            raise NodeBankError(f"supply pressure must be a finite gauge pressure >= 0 kPa, got {kpa!r}")
         idx = slice(None) if nn is None else self.node(nn).i
         self.hardware.supply_gauge_pa[idx] = kpa * 1e3

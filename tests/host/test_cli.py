@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from host.model.arm import load_arm
-from tests.host.bench import Bench
+from tests.host.node_rig import NodeRig
 from tools.cli import main
 
 ARM = load_arm("baseline")
@@ -150,7 +150,7 @@ def test_perf_json(capsys) -> None:
 
 def test_host_command_runs_a_task_on_the_bench(tmp_path, capsys) -> None:
     port = free_port()
-    bench = Bench("cli-run", ARM, port)
+    bench = NodeRig("cli-run", ARM, port)
     bench.start()
     try:
         code = main(
@@ -193,7 +193,7 @@ def test_host_command_runs_a_task_on_the_bench(tmp_path, capsys) -> None:
 
 
 def test_listen_only_and_monitor_send_nothing(tmp_path, capsys) -> None:
-    bench = Bench("cli-listen", ARM, free_port())
+    bench = NodeRig("cli-listen", ARM, free_port())
     bench.start()
     try:
         code = main(

@@ -1,4 +1,4 @@
-"""A one-process bench for the host tests: the 24 emulated valve nodes (the real NodeBank firmware) on a
+"""A one-process node rig for the host tests: the 24 emulated valve nodes (the real NodeBank firmware) on a
 python-can ``virtual`` bus, fixed-volume chambers, and a quasi-static arm sending mocap datagrams.
 
 Runs in a background thread with its own bus handle, like a second ECU on the bus. Faults are injected
@@ -22,7 +22,7 @@ from node_emulator.chamber import FixedVolumeChamber
 from plant.mocap_udp import MocapSender
 
 
-class Bench(threading.Thread):
+class NodeRig(threading.Thread):
     def __init__(
         self, channel: str, arm: ArmModel, pose_port: int, step_s: float = 0.002, pose_period_s: float = 0.01
     ) -> None:
