@@ -46,9 +46,9 @@ import numpy as np
 
 from bench.scenario import Scenario
 from host.config import HostConfig, parse_host_config
-from host.errors import ConfigError
 from host.fields import Fields
 from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
+from umarm_errors import ConfigError
 
 KEYS = ("exit_code", "stop_cause", "estop_reason", "rate_hz", "cycles", "deadline_misses", "loop_rate_hz",
         "supervision_lost_after_cycles", "detections", "max_chamber_kpa", "limit_violations",
@@ -238,9 +238,9 @@ def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "
     written to ``hil.json`` in the run folder. The options replace the file's choices."""
     from bench.scenario import load_scenario
     from bench.system import run_system
-    from host.logging.run_folder import RunFolder
-    from host.logging.summary import write_summary
     from host.model.arm import load_arm
+    from host.runlog.run_folder import RunFolder
+    from host.runlog.summary import write_summary
 
     sc = load_scenario(path)
     case = parse_case(sc, str(path))
@@ -269,8 +269,8 @@ def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "
 def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
     """The figures of ``KEYS`` (less the expectations) from a finished ``SystemRun``."""
     from bench.traces import read_trace
-    from host.logging.can_trace import trace_digest
     from host.model.arm import load_arm
+    from host.runlog.can_trace import trace_digest
 
     s = res.summary
     bench = json.loads(Path(res.bench_report).read_text(encoding="utf-8"))

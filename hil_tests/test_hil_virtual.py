@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from bench.traces import counter_gaps, first_sent
+from dbc.frame_length import frame_bits
 from dbc.names import EmcyErrorCode, NodeState
 from hil_tests.lockstep import (
     EPS,
@@ -36,7 +37,6 @@ from hil_tests.lockstep import (
 )
 from host.model.arm import load_arm
 from host.supervision import SupervisionConfig
-from tools.bus_budget import frame_bits
 
 CASES = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
 EMCY_02 = 0x082
@@ -121,7 +121,7 @@ def test_nominal_compliance_switch_raises_the_pressures(cases: CaseRunner) -> No
 
 
 def case_state(case: Case) -> dict:
-    from host.logging.state_log import read_state_log
+    from host.runlog.state_log import read_state_log
 
     rows = read_state_log(Path(case.figures["run_dir"]) / "state.csv")
     return {

@@ -19,14 +19,10 @@ import time
 
 import can
 
-from host.errors import UmarmError
 from node_emulator.bank import NodeBank
 from node_emulator.chamber import FixedVolumeChamber
 from node_emulator.volumes import standalone_volumes_ml
-
-
-class BusError(UmarmError):
-    """The CAN bus could not be opened or written."""
+from umarm_errors import BusError, UmarmError
 
 
 def open_bus(interface: str = "virtual", channel: str = "umarm", **kwargs: object) -> can.BusABC:

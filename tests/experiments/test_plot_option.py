@@ -20,7 +20,7 @@ PLOTTING = {
     "ic-benchmark": (["--transitions", "1"], "tools.cmd_ic_benchmark", "run_benchmark", "ic_benchmark.png"),
     "reconfig": ([], "tools.cmd_reconfig", "isotropy_study", "reconfig.png"),
     "replay": (["some_run"], "tools.cmd_replay", "run_replay", "replay.png"),
-    "validate-compliance": (["--source", "ideal"], "plant.compliance_validation", "run_validation",
+    "validate-compliance": (["--source", "ideal"], "experiments.compliance_validation", "run_validation",
                             "compliance_validation.png"),
 }
 
@@ -91,7 +91,7 @@ def test_a_good_plot_folder_is_created_before_the_computation(command: str, tmp_
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root may write anywhere")
 def test_an_unwritable_folder_is_refused(tmp_path: Path) -> None:
-    from host.errors import UmarmError
+    from umarm_errors import UmarmError
 
     ro = tmp_path / "ro"
     ro.mkdir()

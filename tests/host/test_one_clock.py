@@ -17,8 +17,8 @@ from pathlib import Path
 HOST = Path(__file__).resolve().parents[2] / "host"
 ALLOWED = {
     "unix_bus.py": "a python-can interface: the transport's wall-clock frame stamps and peer refresh",
-    "logging/run_folder.py": "the run folder is named after the UTC time it was made",
-    "logging/can_trace.py": "the ASC header names the wall-clock measurement start",
+    "runlog/run_folder.py": "the run folder is named after the UTC time it was made",
+    "runlog/can_trace.py": "the ASC header names the wall-clock measurement start",
     "perf.py": "umarm perf measures CPU time",
 }
 CLOCK_MODULES = {"time", "datetime"}
@@ -55,6 +55,7 @@ def test_the_allowance_list_is_not_stale() -> None:
 
 
 def test_host_never_imports_the_bench() -> None:
+    """Also part of the import contract (tests/test_import_contract.py); kept for hil_tests, outside it."""
     bench_side = ("bench", "node_emulator", "plant", "hil_tests", "tools", "experiments")
     offenders = []
     for rel, tree in _modules():

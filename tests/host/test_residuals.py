@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from host.config import load_host_config
-from host.errors import ConfigError
 from host.model.arm import LEADING_MUSCLES, load_arm
 from host.residuals import ResidualConfig, ResidualMonitor
+from umarm_errors import ConfigError
 
 DT = 1.0 / 150.0
 ARM = load_arm("baseline")

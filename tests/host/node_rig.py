@@ -1,4 +1,4 @@
-"""A one-process bench for the host tests: the 24 emulated valve nodes (the real NodeBank firmware) on a
+"""A one-process node rig for the host tests: the 24 emulated valve nodes (the real NodeBank firmware) on a
 python-can ``virtual`` bus, fixed-volume chambers, and a quasi-static arm sending mocap datagrams.
 
 Runs in a background thread with its own bus handle, like a second ECU on the bus. Faults are injected
@@ -14,15 +14,15 @@ import time
 import can
 import numpy as np
 
+from bench.node_coupling import bank_for_arm
 from dbc.names import split_name
 from host.model.arm import ArmModel
 from host.pose_format import MocapFrame
 from node_emulator.chamber import FixedVolumeChamber
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import bank_for_arm
 
 
-class Bench(threading.Thread):
+class NodeRig(threading.Thread):
     def __init__(
         self, channel: str, arm: ArmModel, pose_port: int, step_s: float = 0.002, pose_period_s: float = 0.01
     ) -> None:

@@ -1,6 +1,6 @@
 """Plant speed figures: real-time factors of the plant alone and of the plant with the 24 node emulators.
 
-Run: ``python tools/bench_plant.py [--seconds 5] [--arm baseline]``. Prints, for MuJoCo timesteps of 2 ms
+Run: ``python -m benchmarks.plant_speed [--seconds 5] [--arm baseline]``. Prints, for MuJoCo timesteps of 2 ms
 and 1 ms (implicitfast):
   * plant alone, lock-step, 24 chambers integrating (valves shut, sealed gas compressing) - goal >= 20x;
   * plant alone, lock-step, ideal pressure sources;
@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from bench.node_coupling import NodeDrivenPlant, RegulatedPlant
 from host.model import load_arm
 from host.pose_source import PoseSource
 from node_emulator.regulator import REGULATE
@@ -27,7 +28,6 @@ from plant.arm_plant import ArmPlant
 from plant.mocap_emulation import MocapConfig
 from plant.mocap_stream import MocapStream
 from plant.mocap_udp import MocapSender
-from plant.node_coupling import NodeDrivenPlant, RegulatedPlant
 from plant.pacing import run_lockstep, run_realtime
 
 
