@@ -453,3 +453,46 @@ def test_a_leak_is_made_up_or_flagged_and_stopped(cases: CaseRunner) -> None:
     assert large.figures["max_chamber_kpa"][9] < 200.0  # a leak only lowers the pressure
     assert [f["pair"] for f in large.summary["residuals"]["faults"]] == [4]
     assert "SUPPLY_LOW" not in large.summary["nodes"][9]["faults"]
+
+
+def test_skipped_counters_are_accepted_and_counted_lost(cases: CaseRunner) -> None:
+    """Each skip (a gap within E2EMaxDeltaCounter) is one frame counted lost, exactly as many as the bench
+    skipped; the frame after each repeats the counter and is rejected, never more than one per skip."""
+    case = cases("counter_skip")
+    skips = count(case, "counter skip")
+    nf = case.summary["node_faults"]
+    assert skips > 0 and nf["frames_lost_total"] == skips
+    assert 0 < nf["counter_errors_total"] <= skips
+    assert case.summary["nodes"][4]["frames_lost"] == skips
+
+
+@pytest.mark.parametrize(("name", "unconfirmed"), [("stop_frames_lost", 23), ("estop_lost", 0)])
+def test_the_host_knows_whether_its_stop_arrived(cases: CaseRunner, name: str, unconfirmed: int) -> None:
+    """HOST_ESTOP and NMT lost on the wire: every node still heard reports OPERATIONAL after ENTER_SAFE and
+    the host names them all; HOST_ESTOP alone lost: ENTER_SAFE arrives and confirms the stop. Either way
+    every node ends SAFE (the rest by their own watchdogs) and the lost frames are the fault's count."""
+    case = cases(name)
+    nodes = case.summary["stop_unconfirmed"]
+    assert len(nodes) == unconfirmed and 7 not in nodes
+    assert ("stop not confirmed" in case.events) is bool(unconfirmed)
+    assert count(case, "lost HOST_ESTOP") == 1
+    assert set(node_states_at_end(case).values()) == {"SAFE"}
+
+
+def test_lost_nmt_start_is_repeated_until_the_nodes_run(cases: CaseRunner) -> None:
+    case = cases("nmt_lost_startup")
+    lost = count(case, "lost HOST_NMT")
+    sent = [f for f in case.frames if not f.rx and f.kind == "HOST_NMT"]
+    assert lost == 3 and len(sent) >= lost + 1  # the ones lost, then the one that started the nodes
+    assert case.summary["startup_s"] > 0.45  # not before the fault ended
+
+
+def test_a_periodic_babbler_is_counted_and_starves_nobody(cases: CaseRunner) -> None:
+    case = cases("babbler_periodic")
+    babbled = count(case, "babbled NODE_EMCY_02")
+    assert babbled == 501 and case.summary["nodes"][1]["emcy"] == babbled
+
+
+def test_a_node_rebooting_past_the_stop_waits_in_pre_operational(cases: CaseRunner) -> None:
+    states = node_states_at_end(cases("reboot_long"))
+    assert states.pop("14") == "PRE_OPERATIONAL" and set(states.values()) == {"SAFE"}

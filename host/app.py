@@ -143,6 +143,7 @@ class HostApp:
         self._isolated: dict[int, tuple[float, np.ndarray, float]] = {}
         self._tx_fail_cycles = 0  # consecutive cycles in which the bus refused frames
         self.stop_frames_refused: list[str] = []  # stop frames (HOST_ESTOP, NMT ENTER_SAFE) the bus refused
+        self.stop_unconfirmed: list[int] = []  # nodes not reporting SAFE/FAULT after the stop frames
         self._rejoining: dict[int, tuple[float, np.ndarray]] = {}  # pair -> (rejoin time, targets then)
         self.stop_sequence: dict[str, Any] | None = None  # the balanced stop, for the summary
 
@@ -536,10 +537,29 @@ class HostApp:
                     io.send_sync(tick.cycle, self._host_us())
                 self.sched.done()
             self._drain_supervisor_events()
+            self._confirm_stop()
         except Exception as exc:  # the bus itself failed; nodes fall back on their watchdogs
             self.log_event(
                 f"safe stop could not reach the bus: {type(exc).__name__}: {exc}; node watchdogs will vent"
             )
+
+    def _confirm_stop(self) -> None:
+        """The nodes still heard that do not report SAFE (or FAULT) once the stop frames had time to act.
+
+        Why: CAN has no end-to-end acknowledgement of a broadcast -- the host cannot know whether its
+        HOST_ESTOP or ENTER_SAFE reached a node, only what the node's status says next. A node still
+        OPERATIONAL after ``SAFE_ANSWER_S`` missed both; the host says so (events.log, summary
+        ``stop_unconfirmed``), and the node's own watchdog is what vents it, 0.5 s after its last target.
+        """
+        sup = self.sup
+        pending = sup.required & ~sup.lost & np.isin(sup.state, (NodeState.PRE_OPERATIONAL,
+                                                                 NodeState.OPERATIONAL))
+        self.stop_unconfirmed = [int(k) + 1 for k in np.flatnonzero(pending)]
+        if self.stop_unconfirmed:
+            self.log_event(f"stop not confirmed by nodes {_ranges(tuple(self.stop_unconfirmed))}: still "
+                           f"{state_name(int(sup.state[pending][0]))} {SAFE_ANSWER_S * 1e3:g} ms after "
+                           "ENTER_SAFE -- the stop frames may not have reached them; their watchdogs vent "
+                           "them 0.5 s after their last valid target")
 
     def _sent_or_refused(self, sent: str) -> str:
         """The log line of a stop frame: as sent, or -- the bus refused it -- that it may not have arrived
@@ -657,6 +677,7 @@ class HostApp:
                 "send_refused": self.io.send_errors,  # frames the bus refused (send raised)
                 "stop_frames_refused": list(self.stop_frames_refused),  # e-stop / ENTER_SAFE not sent
             },
+            "stop_unconfirmed": list(self.stop_unconfirmed),  # nodes not SAFE/FAULT after the stop frames
             "pose": self.pose.stats() if self.pose is not None else None,
             "nodes": self.sup.table(),
             "node_faults": self._node_faults(),

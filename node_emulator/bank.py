@@ -33,7 +33,7 @@ from dbc.names import NodeState
 from dbc.protocol import Protocol, load_protocol
 from node_emulator.config import NodeConfig, load_config
 from node_emulator.firmware import NodeFirmware
-from node_emulator.hardware import NodeHardware
+from node_emulator.hardware import NodeHardware, warm_up
 from umarm_errors import UmarmError
 
 
@@ -48,6 +48,7 @@ class NodeBank:
         self.cfg = cfg or load_config()
         self.protocol = protocol or load_protocol()
         self._check = self.protocol.frame_checker.check
+        warm_up()  # the compiled tick loop loaded now, not inside the first plant step
         self.hardware = NodeHardware(self.cfg)
         self.n = self.hardware.n
         self.time = 0.0

@@ -242,11 +242,22 @@ class NodeHardware:
         self.reported[i] = 0
 
 
-def warm_up() -> bool:
-    """Compile (or load from numba's cache) the tick loop ahead of a run with a deadline; whether it is
-    compiled. Why: a fresh checkout compiles it for a few seconds on first use (the root conftest.py
-    calls this at the start of every pytest session, as it warms the host's kernels)."""
-    from node_emulator.config import load_config
+_WARM = False
 
-    NodeHardware(load_config()).advance(0.0, 0.002, np.zeros(load_config().nodes.count))
+
+def warm_up() -> bool:
+    """Compile (or load from numba's cache) the tick loop once per process; whether it is compiled.
+
+    Why ahead of use: loading numba and the machine code takes 0.5-1 s (a fresh checkout compiles for a
+    few seconds), which must not land inside a run -- a bench already announced as running would spend
+    its first second there, deaf to Ctrl-C. NodeBank calls this when it is built; the root conftest.py
+    at the start of every pytest session, as it warms the host's kernels.
+    """
+    global _WARM
+    if not _WARM:
+        _WARM = True
+        from node_emulator.config import load_config
+
+        cfg = load_config()
+        NodeHardware(cfg).advance(0.0, 0.002, np.zeros(cfg.nodes.count))
     return _kernel() is not None
