@@ -266,6 +266,22 @@ def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "
     return CaseResult(sc, case, res, out)
 
 
+def frames_unaccounted(summary: dict[str, Any], bench: dict[str, Any]) -> int:
+    """Frames sent but neither delivered nor counted lost, from a run's summary.json and bench_report.json:
+    the bench's own balance plus, in lock-step, the host's side of it (every frame counted on both sides,
+    exactly); in real time, what the host sent against what reached the bench."""
+    can = summary["can"]
+    cosim = bench.get("cosim")
+    unaccounted = int(bench["frames"].get("unaccounted", 0))
+    if cosim is not None:
+        unaccounted += abs(can["frames_tx"] - cosim["host_frames"])
+        unaccounted += abs(cosim["frames_to_host"] - can["frames_rx"] - cosim["dropped_after_host_stop"]
+                           - cosim["dropped_host_bus_off"] - cosim["undelivered_at_end"])
+    else:  # the host's later frames (after it stopped reading) are not the bench's to count
+        unaccounted += abs(can["frames_tx"] - bench["bus"]["frames_from_bus"])
+    return unaccounted
+
+
 def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
     """The figures of ``KEYS`` (less the expectations) from a finished ``SystemRun``."""
     from bench.traces import read_trace
@@ -277,15 +293,7 @@ def figures(res: Any, sc: Scenario, case: HilCase) -> dict[str, Any]:
     m = load_arm(case.arm).morph
     lo, hi = np.asarray(m.p_min_pa) * 1e-3, np.asarray(m.p_max_pa) * 1e-3
     frames = read_trace(res.trace)
-    can = s["can"]
-    cosim = bench.get("cosim")
-    unaccounted = int(bench["frames"].get("unaccounted", 0))
-    if cosim is not None:  # lock-step: every frame is counted on both sides, exactly
-        unaccounted += abs(can["frames_tx"] - cosim["host_frames"])
-        unaccounted += abs(cosim["frames_to_host"] - can["frames_rx"] - cosim["dropped_after_host_stop"]
-                           - cosim["dropped_host_bus_off"] - cosim["undelivered_at_end"])
-    else:  # real time: what the host sent reached the bench (its later frames the host no longer reads)
-        unaccounted += abs(can["frames_tx"] - bench["bus"]["frames_from_bus"])
+    unaccounted = frames_unaccounted(s, bench)
     rate = float(s["rate_hz"])
     return {
         "exit_code": res.exit_code,

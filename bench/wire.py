@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import heapq
 import itertools
-from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -41,6 +40,9 @@ import numpy as np
 
 from bench.bitstuff import actual_frame_bits
 from dbc.frame_length import frame_bits
+from host.streaming import Quantiles
+
+LATENCY_LO_S, LATENCY_HI_S = 1e-6, 10.0  # latency percentiles to 0.1 % between these (host.streaming)
 
 STUFFING_MODES = ("worst", "actual")
 ERROR_FRAME_BITS = 20  # error flag 6 + error delimiter 8 + worst superposition 6 (IFS follows the frame)
@@ -141,7 +143,7 @@ class Wire:
         self.frames = 0
         self.carried = 0  # every frame transmitted since construction (not reset with the statistics)
         self.tx_overflow: dict[str, int] = {}
-        self._latencies: dict[str, array] = {}
+        self._latencies: dict[str, Quantiles] = {}
 
     # -- frame length --------------------------------------------------------------------------------
     def bits_of(self, msg: can.Message) -> int:
@@ -233,20 +235,18 @@ class Wire:
         self.carried += 1
         self.busy_s += tx.end - tx.start
         lat = self._latencies.get(tx.name)
-        if lat is None:
-            lat = self._latencies[tx.name] = array("d")
-        lat.append(tx.latency)
+        if lat is None:  # bounded memory however long the run (host.streaming)
+            lat = self._latencies[tx.name] = Quantiles(LATENCY_LO_S, LATENCY_HI_S)
+        lat.add(tx.latency)
 
     # -- statistics ----------------------------------------------------------------------------------
     def stats(self) -> WireStats:
         """Load = busy time / elapsed time since ``start_time``; latency percentiles per message name."""
         summaries = {}
-        for name, values in self._latencies.items():
-            a = np.frombuffer(values, dtype=float) if len(values) else np.zeros(0)
-            if a.size:
-                p50, p99 = np.percentile(a, [50.0, 99.0])
-                summaries[name] = LatencySummary(int(a.size), float(p50), float(p99), float(a.max()),
-                                                 float(a.mean()))
+        for name, q in self._latencies.items():
+            if q.count:
+                summaries[name] = LatencySummary(q.count, q.percentile(50.0), q.percentile(99.0),
+                                                 float(q.max), q.mean())
         return WireStats(self.bitrate, self.stuffing, self.now - self.start_time, self.busy_s, self.frames,
                          dict(self.tx_overflow), summaries)
 

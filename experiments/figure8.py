@@ -130,7 +130,13 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
                          "solve time; run it with --clock realtime (or --methods iterative)")
     cfg = HostConfig()
     if clock == "realtime":
-        cfg = replace(cfg, supervision=replace(cfg.supervision, lost_after_cycles=REALTIME_LOST_AFTER_CYCLES))
+        # Relaxed for the wall clock of a shared machine, as the demo's real-time mode: a node lost after
+        # 30 silent cycles, and no residual monitor -- its static torque balance is off by the arm's
+        # inertia on a fast figure-8 (peak 21.4 kPa against its 20 kPa allowance in virtual time at a 3 s
+        # period, -23..-30 kPa and a false stop in real time), and a lagging bench makes the pose and
+        # the pressures it compares non-simultaneous. summary.json residuals.enabled records it.
+        cfg = replace(cfg, supervision=replace(cfg.supervision, lost_after_cycles=REALTIME_LOST_AFTER_CYCLES),
+                      residuals=replace(cfg.residuals, enabled=False))
     strategy = GlobalDeCompliance(arm, solver).start() if method == "global" else None
     try:
         if strategy is not None:

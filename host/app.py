@@ -47,8 +47,9 @@ from host.runlog.can_trace import CanTrace
 from host.runlog.run_folder import RunFolder
 from host.runlog.state_log import StateLog
 from host.runlog.summary import write_summary
-from host.scheduler import Scheduler, Tick
+from host.scheduler import TIMING_HI_NS, TIMING_LO_NS, Scheduler, Tick
 from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
+from host.streaming import Quantiles
 from host.supervision import NodeSupervisor, node_fault_report, state_name
 from host.tasks.reach import check_reachable
 from host.tasks.spec import Task
@@ -136,7 +137,7 @@ class HostApp:
         self.startup_s = 0.0
         self.p_cmd_pa = np.full(24, np.nan)
         self.run_cycles = 0
-        self.step_ns: list[int] = []  # controller step alone (IK + IC + PID), per cycle
+        self.step_ns = Quantiles(TIMING_LO_NS, TIMING_HI_NS)  # controller step alone (IK + IC + PID)
         self._tick_cycle = 0  # cycle number of the current tick (a stop's first frames use it)
         # hold-others (a lost node) or residual isolate: pair r -> (time it was taken out, the pair's last
         # two commands in Pa, how long they are held before the ramp)
@@ -336,7 +337,7 @@ class HostApp:
             except ControllerFaultError as exc:
                 return Stop(f"controller fault: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP)
             if cpu is not None:
-                self.step_ns.append(cpu() - t_step)
+                self.step_ns.add(cpu() - t_step)
             if self.cfg.supervision.policy == "hold-others" or self._suspect_pairs:
                 out.p_cmd = self._isolate_lost_pairs(out.p_cmd, tick.t_s)
             io.send_cycle(out.p_cmd / 1e3, tick.cycle, self._host_us())
@@ -658,12 +659,8 @@ class HostApp:
             "timing": {
                 **self.sched.stats.summary(),
                 "loop_rate_hz": self.loop_rate_hz(),
-                "controller_step_us_p50": float(np.percentile(self.step_ns, 50)) / 1e3
-                if self.step_ns
-                else None,
-                "controller_step_us_p99": float(np.percentile(self.step_ns, 99)) / 1e3
-                if self.step_ns
-                else None,
+                "controller_step_us_p50": self.step_ns.percentile(50) / 1e3 if self.step_ns.count else None,
+                "controller_step_us_p99": self.step_ns.percentile(99) / 1e3 if self.step_ns.count else None,
                 "note": "compute_us = read-to-send of the cycle (CAN + pose poll, supervision, step, send)",
             },
             "metrics": self.metrics.summary(),

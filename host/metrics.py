@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from host.controller.core import StepOutput, compliance_error
+from host.streaming import Moments
 
 
 def headline(metrics: dict[str, Any]) -> tuple[dict[str, Any], bool]:
@@ -19,6 +20,25 @@ def headline(metrics: dict[str, Any]) -> tuple[dict[str, Any], bool]:
     scored window's, or the whole run's when the run stopped before that window began."""
     scored = bool(metrics["scored_cycles"])
     return (metrics if scored else metrics["whole_run"]), scored
+
+
+class _Window:
+    """The running sums of one window (the scored one, or the whole run)."""
+
+    __slots__ = ("comp", "comp_ref", "energy", "pos")
+
+    def __init__(self) -> None:
+        self.pos, self.comp, self.comp_ref, self.energy = Moments(), Moments(), Moments(), Moments()
+
+    def figures(self) -> dict[str, float | None]:
+        rms, peak = self.pos.rms(), self.pos.peak()
+        return {
+            "tip_rmse_mm": None if rms is None else rms * 1e3,
+            "tip_error_max_mm": None if peak is None else peak * 1e3,
+            "compliance_error_mean": self.comp.mean(),
+            "compliance_error_reference_mean": self.comp_ref.mean(),
+            "system_energy_mean_j": self.energy.mean(),
+        }
 
 
 @dataclass
@@ -29,15 +49,12 @@ class RunMetrics:
     The headline figures cover the task's scored window, t >= ``scored_from_s`` (``Task.scored_from_s``:
     the figure-8 after its settle and lead-in, as the paper scores it; every other task from t = 0);
     ``whole_run`` repeats them over every control cycle. Compliance error is a fraction (0.05 = 5 %).
+    Running sums, not per-cycle lists (host.streaming): the memory is the same after an hour or a week.
     """
 
     scored_from_s: float = 0.0
-    t_s: list[float] = field(default_factory=list)
-    pos_err_m: list[float] = field(default_factory=list)
-    comp_t_s: list[float] = field(default_factory=list)
-    comp_err: list[float] = field(default_factory=list)
-    comp_err_ref: list[float] = field(default_factory=list)
-    energy_j: list[float] = field(default_factory=list)
+    scored: _Window = field(default_factory=_Window)
+    whole: _Window = field(default_factory=_Window)
     p_cmd_min_pa: float = np.inf
     p_cmd_max_pa: float = -np.inf
 
@@ -46,41 +63,26 @@ class RunMetrics:
 
         Returns (tip error m, compliance error or None) for the per-cycle log."""
         e = float(np.linalg.norm(out.x_d - out.x))
-        self.t_s.append(t_s)
-        self.pos_err_m.append(e)
-        self.energy_j.append(out.energy_j)
-        self.comp_err_ref.append(compliance_error(out.C_ref, out.C_d, out.weights))
-        ce = None
-        if out.C_meas is not None:
-            ce = compliance_error(out.C_meas, out.C_d, out.weights)
-            self.comp_t_s.append(t_s)
-            self.comp_err.append(ce)
+        ref = compliance_error(out.C_ref, out.C_d, out.weights)
+        ce = None if out.C_meas is None else compliance_error(out.C_meas, out.C_d, out.weights)
+        for w in (self.whole, self.scored) if t_s >= self.scored_from_s else (self.whole,):
+            w.pos.add(e)
+            w.energy.add(out.energy_j)
+            w.comp_ref.add(ref)
+            if ce is not None:
+                w.comp.add(ce)
         self.p_cmd_min_pa = min(self.p_cmd_min_pa, float(out.p_cmd.min()))
         self.p_cmd_max_pa = max(self.p_cmd_max_pa, float(out.p_cmd.max()))
         return e, ce
 
     def summary(self) -> dict[str, Any]:
-        t, ct = np.asarray(self.t_s), np.asarray(self.comp_t_s)
-        scored = t >= self.scored_from_s
+        n = self.whole.pos.count
         return {
-            "control_cycles": len(self.pos_err_m),
+            "control_cycles": n,
             "scored_from_s": self.scored_from_s,
-            "scored_cycles": int(scored.sum()),
-            **self._figures(scored, ct >= self.scored_from_s),
-            "whole_run": self._figures(np.ones(t.size, bool), np.ones(ct.size, bool)),
-            "p_cmd_min_kpa": None if not self.pos_err_m else self.p_cmd_min_pa / 1e3,
-            "p_cmd_max_kpa": None if not self.pos_err_m else self.p_cmd_max_pa / 1e3,
-        }
-
-    def _figures(self, cycles: np.ndarray, comp: np.ndarray) -> dict[str, float | None]:
-        def stat(a: list[float], m: np.ndarray, f: Any) -> float | None:
-            v = np.asarray(a)[m] if a else np.zeros(0)
-            return float(f(v)) if v.size else None
-
-        return {
-            "tip_rmse_mm": stat(self.pos_err_m, cycles, lambda a: np.sqrt(np.mean(a * a)) * 1e3),
-            "tip_error_max_mm": stat(self.pos_err_m, cycles, lambda a: a.max() * 1e3),
-            "compliance_error_mean": stat(self.comp_err, comp, np.mean),
-            "compliance_error_reference_mean": stat(self.comp_err_ref, cycles, np.mean),
-            "system_energy_mean_j": stat(self.energy_j, cycles, np.mean),
+            "scored_cycles": self.scored.pos.count,
+            **self.scored.figures(),
+            "whole_run": self.whole.figures(),
+            "p_cmd_min_kpa": None if not n else self.p_cmd_min_pa / 1e3,
+            "p_cmd_max_kpa": None if not n else self.p_cmd_max_pa / 1e3,
         }

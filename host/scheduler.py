@@ -25,7 +25,9 @@ import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
+from host.streaming import Quantiles
+
+TIMING_LO_NS, TIMING_HI_NS = 1e3, 1e11  # cycle timing percentiles to 0.1 % between 1 us and 100 s
 
 MAX_RATE_HZ = 1000.0
 
@@ -44,31 +46,27 @@ class Tick:
 
 @dataclass
 class TimingStats:
-    """Per-cycle records kept in preallocated-growth lists; converted to arrays only for reports."""
+    """Per-cycle compute time and lateness as bounded-memory percentiles (host.streaming: exact for the
+    first 4096 cycles, to 0.1 % after), so an hour or a week of cycles costs the same memory."""
 
-    compute_ns: list[int] = field(default_factory=list)
-    lateness_ns: list[int] = field(default_factory=list)
+    compute_ns: Quantiles = field(default_factory=lambda: Quantiles(TIMING_LO_NS, TIMING_HI_NS))
+    lateness_ns: Quantiles = field(default_factory=lambda: Quantiles(TIMING_LO_NS, TIMING_HI_NS))
     misses: int = 0
     skipped: int = 0
     cycles: int = 0
 
     def summary(self) -> dict[str, float | int]:
-        c = np.asarray(self.compute_ns, float) / 1e3
-        lat = np.asarray(self.lateness_ns, float) / 1e3
-
-        def pct(a: np.ndarray, q: float) -> float:
-            return float(np.percentile(a, q)) if a.size else 0.0
-
+        c, lat = self.compute_ns, self.lateness_ns
         return {
             "cycles": self.cycles,
             "deadline_misses": self.misses,
             "skipped_cycles": self.skipped,
-            "compute_us_p50": pct(c, 50),
-            "compute_us_p99": pct(c, 99),
-            "compute_us_max": float(c.max()) if c.size else 0.0,
-            "lateness_us_p50": pct(lat, 50),
-            "lateness_us_p99": pct(lat, 99),
-            "lateness_us_max": float(lat.max()) if lat.size else 0.0,
+            "compute_us_p50": c.percentile(50) / 1e3,
+            "compute_us_p99": c.percentile(99) / 1e3,
+            "compute_us_max": float(c.max) / 1e3 if c.count else 0.0,
+            "lateness_us_p50": lat.percentile(50) / 1e3,
+            "lateness_us_p99": lat.percentile(99) / 1e3,
+            "lateness_us_max": float(lat.max) / 1e3 if lat.count else 0.0,
         }
 
 
@@ -164,8 +162,8 @@ class Scheduler:
             return 0
         end = self.clock_ns()
         compute = end - tick.wake_ns
-        self.stats.compute_ns.append(compute)
-        self.stats.lateness_ns.append(tick.lateness_ns)
+        self.stats.compute_ns.add(compute)
+        self.stats.lateness_ns.add(tick.lateness_ns)
         self.stats.cycles += 1
         if end > self.t0_ns + self.grid_ns(tick.cycle + 1):  # ended after the next slot began
             self.stats.misses += 1

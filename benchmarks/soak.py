@@ -1,0 +1,153 @@
+"""Soak: a long figure-8 on a lossy, jittery bus at 150 Hz in virtual time, memory sampled every minute.
+
+Run: ``python -m benchmarks.soak [--minutes 60] [--loss 0.01] [--jitter-ms 0.5] [--seed 1] [--out DIR]``.
+The real host (deployed supervision, logging, rerun recording) flies the shipped figure-8 against the
+emulated arm for ``--minutes`` of simulated control while every message, both directions, loses frames at
+random with probability ``--loss`` and is delayed by up to ``--jitter-ms``. Every simulated minute the
+process's resident memory is read (/proc/self/statm). At the end one JSON object (also ``soak.json`` in
+the run folder): RSS start / end / peak and its slope per minute after the first minute (goal: flat within
+5 %), frames unaccounted (goal 0), true chamber pressure samples above a muscle's limit (goal 0),
+deadline misses (goal 0 in virtual time), how the run ended and the wall time.
+
+The host runs with ``policy = "hold-others"``: at 1 % independent loss a node misses 3 status frames in
+a row about once per 4-5 simulated minutes across the 24 nodes (1e-6 per node and cycle; the 5-minute
+soak stopped at 34.5 s under go-safe), so a go-safe soak would end at its first such loss. Under
+hold-others that node's pair leaves the loop and rejoins, and the run goes on; the count is reported.
+
+Why a script and not a test: an hour of simulation is an hour and more of CPU; the suite runs the same
+code for a few simulated seconds (tests/system/test_soak.py). Figures only, no pass/fail exit code except
+for bad input (2) and a run that did not finish its task (1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+SCENARIO = """\
+# Written by benchmarks/soak.py: every message, both directions, loses frames and jitters.
+[scenario]
+name = "soak: {loss:g} loss and {jitter_ms:g} ms jitter everywhere"
+seed = {seed}
+
+[[faults]]
+type = "frame_loss"
+start_s = 0.0
+probability = {loss}
+
+[[faults]]
+type = "latency"
+start_s = 0.0
+latency_s = 0.0
+jitter_s = {jitter_s}
+"""
+
+
+def rss_mb() -> float:
+    """Resident set size of this process now, MB (Linux)."""
+    with open("/proc/self/statm", encoding="ascii") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def memory_figures(samples: list[tuple[float, float]]) -> dict[str, Any]:
+    """Start (after the first simulated minute: imports, caches and compiled code settled), end, peak,
+    least-squares slope per minute and the relative growth from start to end."""
+    import numpy as np
+
+    if not samples:
+        return {"samples": 0}
+    settled = [s for s in samples if s[0] >= 60.0] or samples
+    t = np.array([s[0] for s in settled]) / 60.0
+    m = np.array([s[1] for s in settled])
+    slope = float(np.polyfit(t, m, 1)[0]) if len(settled) >= 2 else 0.0
+    return {"samples": len(samples), "rss_start_mb": round(float(m[0]), 1),
+            "rss_end_mb": round(float(m[-1]), 1),
+            "rss_peak_mb": round(max(s[1] for s in samples), 1), "rss_slope_mb_per_min": round(slope, 3),
+            "rss_growth": round(float(m[-1] / m[0] - 1.0), 4),
+            "rss_mb_by_minute": [[round(a / 60.0, 2), round(b, 1)] for a, b in samples]}
+
+
+def run(minutes: float, loss: float, jitter_ms: float, seed: int, out: Path | None,
+        log: Any = sys.stderr) -> dict[str, Any]:
+    from bench.hil_case import frames_unaccounted
+    from bench.scenario import load_scenario
+    from bench.system import run_system
+    from experiments.figure8 import figure8_task
+    from host.config import HostConfig
+    from host.runlog.run_folder import RunFolder
+    from host.runlog.summary import write_summary
+
+    folder = RunFolder.create(out, command="soak")
+    path = folder.root / "scenario.toml"
+    path.write_text(SCENARIO.format(loss=loss, jitter_ms=jitter_ms, jitter_s=jitter_ms * 1e-3, seed=seed),
+                    encoding="utf-8")
+    sc = load_scenario(path)
+    duration = minutes * 60.0
+    task = figure8_task()
+    samples: list[tuple[float, float]] = []
+    t0 = time.monotonic()
+    next_sample = [0.0]
+
+    def progress(done: float, total: float) -> None:
+        if done >= next_sample[0]:
+            samples.append((done, rss_mb()))
+            next_sample[0] += 60.0
+            print(f"soak: {done / 60:5.1f} of {total / 60:g} simulated min, RSS {samples[-1][1]:.1f} MB, "
+                  f"{time.monotonic() - t0:.0f} s wall", file=log, flush=True)
+
+    cfg = HostConfig()
+    cfg = replace(cfg, supervision=replace(cfg.supervision, policy="hold-others"))
+    res = run_system("baseline", task, folder.root, scenario=sc, progress=progress, duration_s=duration,
+                     clock="virtual", host_config=cfg)
+    samples.append((duration, rss_mb()))
+    bench = json.loads(Path(res.bench_report).read_text(encoding="utf-8"))
+    s = res.summary
+    out_fig = {
+        "minutes": minutes, "loss": loss, "jitter_ms": jitter_ms, "seed": seed,
+        "exit_code": res.exit_code, "stop_cause": s["stop_cause"],
+        "cycles": s["timing"]["cycles"], "deadline_misses": s["timing"]["deadline_misses"],
+        "frames_unaccounted": frames_unaccounted(s, bench),
+        "true_limit_violations": bench["true_limit_violations"],
+        "max_chamber_kpa": max(bench["max_chamber_kpa"]),
+        "frames_lost_by_fault": sum(n for acts in bench["faults"]["counts"].values() for k, n in acts.items()
+                                    if k.startswith("lost")),
+        "tip_rmse_mm": s["metrics"]["tip_rmse_mm"],
+        "node_losses": s["node_faults"]["lost_total"],  # times a node was lost (its pair held, rejoined)
+        **memory_figures(samples),
+        "wall_time_s": round(time.monotonic() - t0, 1), "run_dir": str(folder.root),
+    }
+    write_summary(folder.root / "soak.json", out_fig)
+    return out_fig
+
+
+def main(argv: list[str] | None = None) -> int:
+    from umarm_errors import UmarmError
+
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.soak", description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=60.0, help="simulated minutes of control (default 60)")
+    ap.add_argument("--loss", type=float, default=0.01, help="frame loss probability, every message (0.01)")
+    ap.add_argument("--jitter-ms", type=float, default=0.5, help="delay 0..this on every frame (0.5)")
+    ap.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    ap.add_argument("--out", type=Path, default=None, help="run folder (default runs/soak-<UTC time>)")
+    args = ap.parse_args(argv)
+    if not args.minutes > 0:
+        print(f"--minutes {args.minutes:g}: expected a positive number of simulated minutes", file=sys.stderr)
+        return 2
+    try:
+        fig = run(args.minutes, args.loss, args.jitter_ms, args.seed, args.out)
+    except UmarmError as exc:
+        print(f"soak: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in fig.items() if k != "rss_mb_by_minute"}))
+    return 0 if fig["exit_code"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

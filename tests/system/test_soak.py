@@ -1,0 +1,28 @@
+"""The soak (benchmarks/soak.py) for a few simulated seconds: the same code as the hour, its invariants."""
+
+from __future__ import annotations
+
+import io
+import json
+
+from benchmarks.soak import main, memory_figures, run
+
+
+def test_a_short_soak_keeps_every_frame_and_every_limit(tmp_path) -> None:
+    fig = run(0.05, 0.01, 0.5, 1, tmp_path / "soak", log=io.StringIO())
+    assert fig["exit_code"] == 0 and fig["frames_unaccounted"] == 0
+    assert fig["true_limit_violations"] == 0 and fig["deadline_misses"] == 0
+    assert fig["frames_lost_by_fault"] > 0  # the 1 % loss acted
+    assert fig["samples"] >= 2 and fig["rss_peak_mb"] >= fig["rss_start_mb"] > 0
+    assert json.loads((tmp_path / "soak" / "soak.json").read_text())["cycles"] == fig["cycles"]
+
+
+def test_memory_figures_fit_the_slope_after_the_first_minute() -> None:
+    f = memory_figures([(0.0, 100.0), (60.0, 200.0), (120.0, 202.0), (180.0, 204.0)])
+    assert f["rss_start_mb"] == 200.0 and f["rss_end_mb"] == 204.0 and f["rss_peak_mb"] == 204.0
+    assert f["rss_slope_mb_per_min"] == 2.0 and f["rss_growth"] == 0.02
+
+
+def test_bad_minutes_is_a_one_line_error(capsys) -> None:
+    assert main(["--minutes", "0"]) == 2
+    assert "--minutes 0: expected a positive number" in capsys.readouterr().err
