@@ -75,7 +75,7 @@ def memory_figures(samples: list[tuple[float, float]]) -> dict[str, Any]:
 
 
 def run(minutes: float, loss: float, jitter_ms: float, seed: int, out: Path | None,
-        log: Any = sys.stderr) -> dict[str, Any]:
+        log: Any = sys.stderr, rrd: bool = True) -> dict[str, Any]:
     from bench.hil_case import frames_unaccounted
     from bench.scenario import load_scenario
     from bench.system import run_system
@@ -103,14 +103,15 @@ def run(minutes: float, loss: float, jitter_ms: float, seed: int, out: Path | No
                   f"{time.monotonic() - t0:.0f} s wall", file=log, flush=True)
 
     cfg = HostConfig()
-    cfg = replace(cfg, supervision=replace(cfg.supervision, policy="hold-others"))
+    cfg = replace(cfg, supervision=replace(cfg.supervision, policy="hold-others"),
+                  logging=replace(cfg.logging, rrd=rrd))
     res = run_system("baseline", task, folder.root, scenario=sc, progress=progress, duration_s=duration,
                      clock="virtual", host_config=cfg)
-    samples.append((duration, rss_mb()))
+    after = rss_mb()  # the run's recordings and logs closed: what it held to the end is released by now
     bench = json.loads(Path(res.bench_report).read_text(encoding="utf-8"))
     s = res.summary
     out_fig = {
-        "minutes": minutes, "loss": loss, "jitter_ms": jitter_ms, "seed": seed,
+        "minutes": minutes, "loss": loss, "jitter_ms": jitter_ms, "seed": seed, "rrd": rrd,
         "exit_code": res.exit_code, "stop_cause": s["stop_cause"],
         "cycles": s["timing"]["cycles"], "deadline_misses": s["timing"]["deadline_misses"],
         "frames_unaccounted": frames_unaccounted(s, bench),
@@ -120,7 +121,7 @@ def run(minutes: float, loss: float, jitter_ms: float, seed: int, out: Path | No
                                     if k.startswith("lost")),
         "tip_rmse_mm": s["metrics"]["tip_rmse_mm"],
         "node_losses": s["node_faults"]["lost_total"],  # times a node was lost (its pair held, rejoined)
-        **memory_figures(samples),
+        **memory_figures(samples), "rss_after_run_mb": round(after, 1),
         "wall_time_s": round(time.monotonic() - t0, 1), "run_dir": str(folder.root),
     }
     write_summary(folder.root / "soak.json", out_fig)
@@ -136,12 +137,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jitter-ms", type=float, default=0.5, help="delay 0..this on every frame (0.5)")
     ap.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
     ap.add_argument("--out", type=Path, default=None, help="run folder (default runs/soak-<UTC time>)")
+    ap.add_argument("--no-rrd", action="store_true", help="no rerun recording (to tell its memory apart)")
     args = ap.parse_args(argv)
     if not args.minutes > 0:
         print(f"--minutes {args.minutes:g}: expected a positive number of simulated minutes", file=sys.stderr)
         return 2
     try:
-        fig = run(args.minutes, args.loss, args.jitter_ms, args.seed, args.out)
+        fig = run(args.minutes, args.loss, args.jitter_ms, args.seed, args.out, rrd=not args.no_rrd)
     except UmarmError as exc:
         print(f"soak: {exc}", file=sys.stderr)
         return 2

@@ -25,6 +25,7 @@ import pytest
 from bench.scenario import parse_scenario
 from bench.system import realtime_problem, run_system
 from dbc.protocol import load_protocol
+from host.app import SAFE_ANSWER_S
 from host.config import HostConfig
 from host.tasks import parse_task
 from tools.cmd_demo import REALTIME_LOST_AFTER_CYCLES
@@ -115,6 +116,11 @@ def test_startup_failure_still_writes_the_summary_and_the_bench_report(tmp_path:
     if clock == "realtime":  # a bench behind the wall clock may not have seen ENTER_SAFE when it stopped
         why = realtime_problem(s["timing"], bench["pacing"], s["rate_hz"],
                                s["supervision"]["lost_after_cycles"])
+        lag_ms = bench["pacing"]["max_lag_ms"]
+        if not why and lag_ms > SAFE_ANSWER_S * 1e3:  # it is stopped when the host returns, which is
+            # SAFE_ANSWER_S after ENTER_SAFE: a bench further behind had not stepped to that frame yet
+            why = (f"real time not held: the bench lagged {lag_ms:.1f} ms behind the wall clock, more than "
+                   f"the host's {SAFE_ANSWER_S * 1e3:g} ms wait for the nodes' answer to ENTER_SAFE")
         if why:
             pytest.skip(why)
     assert bench["frames"]["from_host"] > 0  # the host did talk to the nodes during start-up
