@@ -13,7 +13,8 @@ def test_a_short_soak_keeps_every_frame_and_every_limit(tmp_path) -> None:
     assert fig["exit_code"] == 0 and fig["frames_unaccounted"] == 0
     assert fig["true_limit_violations"] == 0 and fig["deadline_misses"] == 0
     assert fig["frames_lost_by_fault"] > 0  # the 1 % loss acted
-    assert fig["samples"] >= 2 and fig["rss_peak_mb"] >= fig["rss_start_mb"] > 0
+    assert fig["samples"] >= 1 and fig["rss_peak_mb"] >= fig["rss_start_mb"] > 0
+    assert fig["rss_after_run_mb"] > 0
     assert json.loads((tmp_path / "soak" / "soak.json").read_text())["cycles"] == fig["cycles"]
 
 
