@@ -28,6 +28,7 @@ from host.model import ArmModel
 from node_emulator.bank import NodeBank
 from node_emulator.config import NodeConfig, load_config
 from plant.arm_plant import ArmPlant
+from plant.mismatch import MismatchDraw
 
 Advance = Callable[[float, np.ndarray], np.ndarray]  # (dt, chamber gauge Pa) -> mean valve mass flow kg/s
 
@@ -52,6 +53,14 @@ def bank_for_arm(arm: ArmModel, config: NodeConfig | None = None,
                  protocol: Protocol | None = None) -> NodeBank:
     """A NodeBank whose nodes clamp to ``arm``'s per-muscle limits (see ``node_config_for_arm``)."""
     return NodeBank(node_config_for_arm(arm, config), protocol)
+
+
+def build_nodes_to_tolerance(bank: NodeBank, built: MismatchDraw) -> None:
+    """The node hardware of an arm built to tolerance: each valve's flow and each sensor's gain as drawn
+    (node nn = muscle nn - 1). The firmware is not told: it converts and schedules with the datasheet's."""
+    hw = bank.hardware
+    hw.valve.set_flow_scale(built.valve_flow_scale)
+    hw.sensor.gain = np.asarray(built.sensor_gain, dtype=float).copy()
 
 
 class NodeDrivenPlant:

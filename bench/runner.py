@@ -33,7 +33,7 @@ import numpy as np
 
 from bench.bus_side import BenchBus
 from bench.frames import NODES_TO_HOST
-from bench.node_coupling import bank_for_arm
+from bench.node_coupling import bank_for_arm, build_nodes_to_tolerance
 from bench.scenario import Scenario
 from host.model import ArmModel
 from host.pose_format import MocapFrame
@@ -50,11 +50,15 @@ class EmulatedArm:
 
     def __init__(self, arm: ArmModel | str | Path = "baseline", scenario: Scenario | None = None,
                  mocap: MocapConfig | None = None, with_mocap: bool = True) -> None:
-        self.plant = ArmPlant(arm)
+        # With the scenario's [plant] the arm is built to tolerance: the plant's physics and the nodes'
+        # valves and sensors differ from the model the host (and the node limits) are built from.
+        self.plant = ArmPlant(arm, mismatch=None if scenario is None else scenario.plant)
         seed = scenario.seed if scenario is not None else 0
         # The nodes clamp to this arm's per-muscle limits (the default firmware config for the rest);
         # their clock drift and sensor noise, and the mocap noise, are drawn from the scenario's seed.
         self.bank = bank_for_arm(self.plant.arm, load_config().with_run_seed(seed))
+        if self.plant.built is not None:
+            build_nodes_to_tolerance(self.bank, self.plant.built)
         # Bitrate and stuffing mode come from the scenario.
         self.bus = BenchBus(self.bank, scenario)
         # The nodes' valves drive the chambers; the nodes move behind the wire, stepped here through
@@ -153,6 +157,8 @@ class EmulatedArm:
         out["max_chamber_kpa"] = [round(float(v) * 1e-3, 3) for v in self.max_chamber_pa]
         out["min_chamber_kpa"] = [round(float(v) * 1e-3, 3) for v in self.min_chamber_pa]
         out["true_limit_violations"] = self.limit_violations
+        # what the emulated arm differs from the host's model by (None: exactly the model)
+        out["plant_mismatch"] = None if self.plant.built is None else self.plant.built.summary()
         if self.mocap is not None:
             out["mocap"] = {"sampled": self.mocap.sampled, "dropped_by_emulator": self.mocap.dropped}
         return out

@@ -15,6 +15,10 @@ Layout (see docs/bench.md for every fault type and parameter)::
     bitrate = 1000000
     stuffing = "worst"        # "worst" (the budget's bound) or "actual" (real stuffed length)
 
+    [plant]                   # optional: the emulated arm built to tolerance (plant.mismatch)
+    preset = "realistic"      # "nominal" or "realistic"; any tolerance may be overridden
+    seed = 3                  # default: [scenario] seed
+
     [[faults]]
     type = "frame_loss"
     start_s = 2.0
@@ -39,6 +43,7 @@ from typing import Any
 
 from bench.wire import STUFFING_MODES
 from dbc.names import N_NODES
+from plant.mismatch import PlantMismatch, parse_mismatch
 from umarm_errors import ConfigError
 
 DIRECTIONS = ("both", "host_to_nodes", "nodes_to_host")
@@ -187,10 +192,12 @@ class Scenario:
     # [hil] and [expect]: the host side of a HIL test case and what must hold (bench.hil_case)
     hil: Mapping[str, Any] = field(default_factory=dict)
     expect: Mapping[str, Any] = field(default_factory=dict)
+    # [plant]: the emulated arm built to tolerance (plant.mismatch); None = exactly the host's model
+    plant: PlantMismatch | None = None
 
 
 EMPTY = Scenario(name="no faults")
-_TOP_KEYS = {"scenario", "bus", "host", "faults", "hil", "expect"}
+_TOP_KEYS = {"scenario", "bus", "host", "faults", "hil", "expect", "plant"}
 _SCENARIO_KEYS = {"name", "description", "duration_s", "seed"}
 _BUS_KEYS = {"bitrate", "stuffing"}
 _HOST_KEYS = {"tx_delay_s", "tx_jitter_s"}
@@ -309,13 +316,16 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>",
     if not isinstance(raw_faults, list):
         raise c.fail("faults", raw_faults, "an array of tables ([[faults]])")
     faults = tuple(_parse_fault(c, k, raw) for k, raw in enumerate(raw_faults))
+    plant = None
+    if "plant" in data:
+        plant = parse_mismatch(c.table("[plant]", data["plant"]), source, default_seed=seed)
     hil = c.table("[hil]", data.get("hil", {}))
     expect = c.table("[expect]", data.get("expect", {}))
     sc = Scenario(name=name, faults=faults, duration_s=duration, seed=seed, bitrate=float(bitrate),
                   stuffing=stuffing, description=description,
                   path=None if source.startswith("<") else Path(source),
                   host_tx_delay_s=timing["tx_delay_s"], host_tx_jitter_s=timing["tx_jitter_s"],
-                  hil=hil, expect=expect)
+                  hil=hil, expect=expect, plant=plant)
     if hil or expect:
         from bench.hil_case import parse_case  # the test-case sections: validated here, at load
 

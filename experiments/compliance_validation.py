@@ -34,9 +34,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from bench.node_coupling import RegulatedPlant
+from bench.node_coupling import RegulatedPlant, build_nodes_to_tolerance
 from host.model import LEADING_MUSCLES, N_AXES, ArmModel
 from plant.arm_plant import ArmPlant
+from plant.mismatch import PlantMismatch
 from umarm_errors import UmarmError
 
 GOAL_MEAN_RELATIVE_ERROR = 0.05
@@ -61,6 +62,8 @@ class ValidationConfig:
     min_settle_s: float = 0.0  # never call the tip settled sooner than this after a force change ...
     min_initial_settle_s: float = 0.0  # ... or than this after a new pressure target (arm starts at q = 0)
     max_settle_s: float = 60.0
+    # the emulated arm built to tolerance (plant.mismatch); None: the plant is exactly the model
+    mismatch: PlantMismatch | None = None
 
     @classmethod
     def for_source(cls, source: str, **overrides: object) -> ValidationConfig:
@@ -126,6 +129,7 @@ class ValidationResult:
     seed: int
     cases: list[CaseResult]
     goal: float = GOAL_MEAN_RELATIVE_ERROR
+    plant: str | dict = "nominal"  # the mismatch the plant was built with (plant.mismatch), if any
 
     @property
     def mean_relative_error(self) -> float:
@@ -145,7 +149,8 @@ class ValidationResult:
             d = asdict(c)
             d["mean_relative_error"] = c.mean_relative_error
             cases.append(d)
-        return {"arm": self.arm, "source": self.source, "seed": self.seed, "cases": cases,
+        return {"arm": self.arm, "source": self.source, "seed": self.seed, "plant": self.plant,
+                "cases": cases,
                 "mean_relative_error": self.mean_relative_error,
                 "max_relative_error": self.max_relative_error, "goal": self.goal, "passed": self.passed}
 
@@ -180,9 +185,11 @@ class _Bench:
     """The plant and whatever drives its chambers, behind one ``advance`` callable."""
 
     def __init__(self, arm: ArmModel, cfg: ValidationConfig) -> None:
-        self.plant = ArmPlant(arm, timestep_s=cfg.timestep_s)
-        self.plant.set_joint_losses(damping=arm.morph.joint_damping * cfg.damping_factor)
+        self.plant = ArmPlant(arm, timestep_s=cfg.timestep_s, mismatch=cfg.mismatch)
+        self.plant.set_joint_losses(damping=self.plant.morph.joint_damping * cfg.damping_factor)
         self.nodes = RegulatedPlant(self.plant) if cfg.source == "regulators" else None
+        if self.nodes is not None and self.plant.built is not None:
+            build_nodes_to_tolerance(self.nodes.coupled.bank, self.plant.built)
         self.advance: Callable[[], None] = self.nodes.step if self.nodes else self.plant.step
         self.cfg = cfg
 
@@ -268,4 +275,6 @@ def run_validation(arm: ArmModel, cfg: ValidationConfig | None = None,
         cases.append(case)
         if progress is not None:
             progress(k, case)
-    return ValidationResult(arm.morph.name, cfg.source, cfg.seed, cases)
+    built = plant.built
+    return ValidationResult(arm.morph.name, cfg.source, cfg.seed, cases,
+                            plant="nominal" if built is None else built.summary())

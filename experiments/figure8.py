@@ -26,11 +26,13 @@ import numpy as np
 from experiments.global_compliance import GlobalDeCompliance
 from experiments.ic_solvers import SolverConfig
 from host.config import HostConfig
+from host.controller.config import MODES, paper_mode
 from host.fields import read_toml
 from host.metrics import headline
 from host.model import ArmModel
 from host.runlog.state_log import read_state_log
 from host.tasks.spec import Task, parse_task, resolve_task_path
+from plant.mismatch import PlantMismatch
 from umarm_errors import UmarmError
 
 METHODS = ("iterative", "global")
@@ -115,13 +117,19 @@ class MethodRun:
 
 def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: Progress | None = None,
                solver: SolverConfig | None = None, rate_hz: float = 150.0,
-               clock: str = "realtime") -> MethodRun:
+               clock: str = "realtime", mode: str = "umarm",
+               mismatch: PlantMismatch | None = None) -> MethodRun:
     """One whole-system run of ``task`` with the given compliance update; run folder ``run_dir``.
 
     ``clock`` "realtime" (default): the bench in its own process on the wall clock. "virtual": lock-step
     (``bench.cosim``), the iterative method only -- the global baseline's update rate is its DE worker's
-    wall-clock solve time, which virtual time would not see."""
-    from bench.system import run_system  # MuJoCo and the bench load only now
+    wall-clock solve time, which virtual time would not see. ``mode``: the controller mode
+    (``host.controller.config.MODES``). ``mismatch``: the emulated arm built to tolerance
+    (``plant.mismatch``); the host keeps the nominal model. On such an arm the residual monitor is off:
+    its static torque balance is the nominal model's, and the arm's own mismatch alone reaches its
+    allowance (docs/experiments.md), which would stop the run that is meant to measure tracking."""
+    from bench.scenario import Scenario  # MuJoCo and the bench load only now
+    from bench.system import run_system
 
     if method not in METHODS:
         raise UmarmError(f"method {method!r}: expected one of {', '.join(METHODS)}")
@@ -137,13 +145,21 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
         # the pressures it compares non-simultaneous. summary.json residuals.enabled records it.
         cfg = replace(cfg, supervision=replace(cfg.supervision, lost_after_cycles=REALTIME_LOST_AFTER_CYCLES),
                       residuals=replace(cfg.residuals, enabled=False))
+    if mode not in MODES:
+        raise UmarmError(f"controller mode {mode!r}: expected one of {', '.join(MODES)}")
+    if mode == "paper":
+        cfg = replace(cfg, controller=paper_mode(cfg.controller))
+    scenario = None
+    if mismatch is not None and not mismatch.nominal:
+        cfg = replace(cfg, residuals=replace(cfg.residuals, enabled=False))
+        scenario = Scenario(name=f"plant {mismatch.preset}, seed {mismatch.seed}", plant=mismatch)
     strategy = GlobalDeCompliance(arm, solver).start() if method == "global" else None
     try:
         if strategy is not None:
             cfg = replace(cfg, controller=replace(cfg.controller, compliance_update=strategy))
         report = None if progress is None else (lambda done, total: progress(method, done, total))
         res = run_system(arm, task, out_dir=run_dir, rate_hz=rate_hz, progress=report, host_config=cfg,
-                         clock=clock)
+                         clock=clock, scenario=scenario)
     finally:
         if strategy is not None:
             strategy.close()
@@ -170,6 +186,9 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
     fig["bus_load"] = system.get("bus_load")
     fig["exit_code"] = res.exit_code
     fig["clock"] = clock
+    fig["controller_mode"] = mode
+    fig["plant"] = "nominal" if scenario is None or mismatch is None else mismatch.describe()
+    fig["residual_monitor"] = cfg.residuals.enabled
     fig["supervision_lost_after_cycles"] = cfg.supervision.lost_after_cycles
     fig["run_dir"] = str(res.run_dir)
     if strategy is not None:
@@ -178,16 +197,25 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
     return MethodRun(method, res.run_dir, res.exit_code, series, res.summary, fig)
 
 
+def run_label(method: str, mode: str, modes: tuple[str, ...]) -> str:
+    """A run's name (and folder): the method alone when one controller mode runs, else ``mode-method``."""
+    return method if len(modes) == 1 else f"{mode}-{method}"
+
+
 def run_figure8(arm: ArmModel, task: Task, out_dir: Path, methods: tuple[str, ...] = METHODS,
                 progress: Progress | None = None, solver: SolverConfig | None = None,
-                clock: str = "realtime") -> dict[str, MethodRun]:
-    """Both methods one after the other (never at the same time: they would share the two cores).
+                clock: str = "realtime", modes: tuple[str, ...] = ("umarm",),
+                mismatch: PlantMismatch | None = None) -> dict[str, MethodRun]:
+    """Every (mode, method) one after the other (never at the same time: they would share the two cores).
     A run stopped by a signal (Ctrl-C) ends the benchmark: its figures are kept, the next is not started."""
     runs: dict[str, MethodRun] = {}
-    for m in methods:
-        runs[m] = run_method(arm, task, m, out_dir / m, progress, solver, clock=clock)
-        if str(runs[m].summary.get("stop_cause") or "").endswith(" received"):
-            break
+    for mode in modes:
+        for m in methods:
+            label = run_label(m, mode, modes)
+            runs[label] = run_method(arm, task, m, out_dir / label, progress, solver, clock=clock, mode=mode,
+                                     mismatch=mismatch)
+            if str(runs[label].summary.get("stop_cause") or "").endswith(" received"):
+                return runs
     return runs
 
 

@@ -115,8 +115,10 @@ class HostApp:
         if pose is not None:
             pose.clock = self.now
         self.controller = None if listen_only else Controller(arm, task, cfg.controller, rate_hz)
-        # model-based fault detection (host.residuals): the pose and the model check the measured pressures
-        self.residuals = (ResidualMonitor(arm, cfg.residuals, 1.0 / rate_hz, cfg.controller.gravity)
+        # model-based fault detection (host.residuals): the pose and the model check the measured pressures.
+        # Always with gravity: the arm hangs in it whatever stiffness model the controller steps with (the
+        # paper's mode leaves gravity out of its K_q).
+        self.residuals = (ResidualMonitor(arm, cfg.residuals, 1.0 / rate_hz, gravity=True)
                           if cfg.residuals.enabled and not listen_only else None)
         self._suspect_pairs: set[int] = set()  # pairs the residual monitor took out of the loop (isolate)
         self._residual_quiet_until = -np.inf  # host time until which the monitor judges no pair
@@ -649,6 +651,8 @@ class HostApp:
             "task_file": self.task.source,
             "arm": self.arm.morph.name,
             "rate_hz": self.rate_hz,
+            "controller": {"mode": self.controller.cfg.mode, "feedforward": self.controller.cfg.feedforward,
+                           "gravity": self.controller.cfg.gravity} if self.controller else None,
             "listen_only": self.listen_only,
             "exit_code": stop.exit_code if stop else None,
             "stop_cause": stop.cause if stop else None,

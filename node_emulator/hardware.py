@@ -154,7 +154,7 @@ class NodeHardware:
         exhaust_open = np.empty(self.n)
         passes = kernel.run_ticks(
             t, t_end, true_kpa, clocks.next_tick, clocks.period_global,
-            s.offset_kpa, s.extra_offset_kpa, noise, row0, s.scale, s.zero, s.forced, s.forced_code,
+            s.offset_kpa, s.gain, s.extra_offset_kpa, noise, row0, s.scale, s.zero, s.forced, s.forced_code,
             s.full_code, s.kpa_per_code, s.code, s.measured_kpa,
             reg.target_kpa, reg.kp, reg.integral, reg.ki_h, reg.use_kd, reg.beta, reg.rate, reg.rate_gain,
             reg.last_meas, reg.kd, reg.gain_fill, reg.gain_exhaust, reg.i_limit, reg.regulating,

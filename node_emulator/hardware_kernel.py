@@ -76,7 +76,7 @@ def flows_and_monitor(dt, p_gauge, supply_gauge, p_atm, k, b, inv_1mb, laminar_s
 
 @njit(cache=True, error_model="numpy")
 def run_ticks(t, t_end, true_kpa, next_tick, period,  # pragma: no cover - compiled
-              offset_kpa, extra_kpa, noise, row0, scale, zero, forced, forced_code, full_code,
+              offset_kpa, gain, extra_kpa, noise, row0, scale, zero, forced, forced_code, full_code,
               kpa_per_code, code, measured,
               target, kp, integral, ki_h, use_kd, beta, rate, rate_gain, last_meas, kd, gain_fill,
               gain_exhaust, i_limit, regulating, fixed_command, command,
@@ -97,7 +97,8 @@ def run_ticks(t, t_end, true_kpa, next_tick, period,  # pragma: no cover - compi
             eo -= w * min(x, 0.0)
             seg = nxt
             # sensor: one ADC sample
-            c = np.rint((true_kpa[i] + offset_kpa[i] + extra_kpa[i] + noise[row0 + k, i]) * scale + zero)
+            reading = true_kpa[i] * gain[i] + offset_kpa[i] + extra_kpa[i]
+            c = np.rint((reading + noise[row0 + k, i]) * scale + zero)
             if forced[i]:
                 c = forced_code[i]
             c = min(max(c, 0.0), full_code)

@@ -38,6 +38,9 @@ class SensorBank:
         self.code = np.full(n, self.zero)
         self.measured_kpa = np.zeros(n)  # the firmware's reading of the latest code, gauge kPa
         self.extra_offset_kpa = np.zeros(n)
+        # The sensor's true gain against the one the firmware converts with (1 = as specified); the bench
+        # sets it for an arm built to tolerance (bench.node_coupling.build_nodes_to_tolerance).
+        self.gain = np.ones(n)
         self._noise = np.empty((0, n))
         self._noise_row = 0  # draw noise in blocks: one generator call per NOISE_BLOCK ticks
 
@@ -50,7 +53,7 @@ class SensorBank:
 
     def sample(self, mask: np.ndarray | None, true_gauge_kpa: np.ndarray) -> None:
         """Take one ADC sample on the nodes in ``mask`` (a firmware tick; None = all nodes)."""
-        kpa = true_gauge_kpa + self.offset_kpa + self.extra_offset_kpa
+        kpa = true_gauge_kpa * self.gain + self.offset_kpa + self.extra_offset_kpa
         if self._noise_row >= self._noise.shape[0]:
             self._noise = self.rng.normal(0.0, self.p.noise_kpa, (NOISE_BLOCK, self.n))
             self._noise_row = 0

@@ -27,9 +27,9 @@ class ValveBank:
         self.b = np.asarray(critical_ratio, dtype=float)
         n = self.fill_c.shape[0]
         self.n = n
-        # Fill orifices are entries 0..n-1, exhaust orifices n..2n-1: one vectorised orifice call.
-        self.orifices = Orifices(np.concatenate((self.fill_c, self.exhaust_c)),
-                                 np.concatenate((self.b, self.b)), temperature_k)
+        self.temperature_k = temperature_k
+        self.flow_scale = np.ones(n)
+        self._build_orifices()
         # Exact first-order step for one nominal tick: x += alpha (u - x).
         self.alpha = 1.0 - np.exp(-tick_s / np.asarray(time_constant_s, dtype=float))
         self.position = np.zeros(n)  # the spool (what the orifices see; its feedback sensor reads it)
@@ -37,6 +37,18 @@ class ValveBank:
         # compares the feedback with it, so a healthy spool lagging a fast-changing command is no fault.
         self.expected = np.zeros(n)
         self.stuck = np.zeros(n, dtype=bool)  # bench-injected fault: the spool stops moving
+
+    def _build_orifices(self) -> None:
+        # Fill orifices are entries 0..n-1, exhaust orifices n..2n-1: one vectorised orifice call.
+        scale = np.concatenate((self.flow_scale, self.flow_scale))
+        self.orifices = Orifices(np.concatenate((self.fill_c, self.exhaust_c)) * scale,
+                                 np.concatenate((self.b, self.b)), self.temperature_k)
+
+    def set_flow_scale(self, scale: np.ndarray) -> None:
+        """The valves as built: each node's sonic conductances times ``scale`` (n,). The firmware's flow
+        schedule stays the datasheet's, as a real node's firmware is tuned to the catalogue value."""
+        self.flow_scale = np.asarray(scale, dtype=float).copy()
+        self._build_orifices()
 
     def tick(self, mask: np.ndarray | None, command: np.ndarray) -> None:
         """One tick of the spool on the nodes in ``mask`` (None = all)."""

@@ -29,6 +29,7 @@ import numpy as np
 
 from host.model import N_AXES, N_LINKS, N_MUSCLES, ArmModel, load_arm
 from plant.chambers import ChamberBank, GasParams
+from plant.mismatch import PlantMismatch, built_morphology, draw
 from plant.mjcf import TIP_SITE, build_mjcf, link_name
 from plant.muscle_drive import MuscleDrive
 from umarm_errors import UmarmError
@@ -47,19 +48,24 @@ class ArmPlant:
     """One simulated arm. Pressures are gauge Pa; forces in N in the world frame (z up)."""
 
     def __init__(self, arm: ArmModel | str | Path = "baseline", timestep_s: float = DEFAULT_TIMESTEP_S,
-                 integrator: str = "implicitfast", gas: GasParams | None = None) -> None:
+                 integrator: str = "implicitfast", gas: GasParams | None = None,
+                 mismatch: PlantMismatch | None = None) -> None:
         if not 1e-4 <= timestep_s <= 5e-3:
             raise UmarmError(f"plant timestep_s = {timestep_s}: expected 1e-4 .. 5e-3 s")
         if integrator not in ("implicitfast", "implicit", "Euler", "RK4"):
             raise UmarmError(f"plant integrator = {integrator!r}: expected implicitfast, implicit, Euler "
                              "or RK4")
+        # ``arm`` is the arm as designed (what the host's model and the node limits are built from);
+        # with a mismatch the physics is the arm as built (``self.morph``, ``self.built``).
         self.arm = arm if isinstance(arm, ArmModel) else load_arm(arm)
-        self.morph = self.arm.morph
-        self.mjcf = build_mjcf(self.arm, timestep_s, integrator)
+        self.built = None if mismatch is None or mismatch.nominal else draw(mismatch)
+        self.morph = self.arm.morph if self.built is None else built_morphology(self.arm.morph, self.built)
+        physics_arm = self.arm if self.built is None else ArmModel(self.morph)
+        self.mjcf = build_mjcf(physics_arm, timestep_s, integrator)
         self.model = mujoco.MjModel.from_xml_string(self.mjcf)
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
-        self.muscles = MuscleDrive(self.morph)
+        self.muscles = MuscleDrive(self.morph, self.built)
         self._tip_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, TIP_SITE)
         self._body_ids = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, link_name(k))
                                    for k in range(N_LINKS)])
@@ -88,6 +94,8 @@ class ArmPlant:
             self.data.qpos[:] = self._check(q, N_AXES, "q")
         mujoco.mj_forward(self.model, self.data)
         self._refresh_geometry()
+        if self.muscles.friction is not None:
+            self.muscles.friction.rest(self._L)
         p = self._target_pa if gauge_pa is None else gauge_pa
         self.chambers.hold(p, self._V)
         self._apply_tip_force()
@@ -188,6 +196,8 @@ class ArmPlant:
             self._diverged("MuJoCo reported a non-finite or huge joint acceleration (state reset)"
                            if self.data.warning[_BADQACC].number != bad_qacc else "non-finite joint state")
         self._refresh_geometry()
+        if self.muscles.friction is not None:
+            self.muscles.friction.travel(self._L)
         v1 = self._V
         if self.source == IDEAL:
             self.chambers.hold(self._target_pa, v1)

@@ -16,10 +16,20 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from experiments.figure8 import METHODS, MethodRun, figure8_task, run_figure8, switch_times, tracking_start_s
+from experiments.figure8 import (
+    METHODS,
+    MethodRun,
+    figure8_task,
+    run_figure8,
+    run_label,
+    switch_times,
+    tracking_start_s,
+)
 from experiments.ic_solvers import SolverConfig
+from host.controller.config import MODES
 from host.model import load_arm
 from host.runlog.run_folder import RunFolder
+from plant.mismatch import parse_mismatch_option
 from tools.argtypes import non_negative_float, positive_float, positive_int
 from tools.plotting import add_plot_option, plot_folder, save_figure
 from umarm_errors import UmarmError
@@ -46,10 +56,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
                         help="realtime: the bench in a child process on the wall clock (default: the DE "
                              "baseline's update rate is wall-clock time); virtual: lock-step, iterative only")
+    parser.add_argument("--modes", default="umarm",
+                        help="comma-separated controller modes: umarm (IK/IC on the reference state, "
+                             "feedforward), paper (Algorithm 1 as printed: from the measured state, no "
+                             "feedforward, actuator-only K_q); default umarm. With two, runs are named "
+                             "MODE-METHOD")
+    parser.add_argument("--mismatch", metavar="PRESET[:SEED]",
+                        help="emulate an arm built to tolerance (plant.mismatch presets: nominal, "
+                             "realistic); the host keeps the nominal model. Default: the plant is the model")
     parser.add_argument("--out", help="run folder (default runs/figure8-<UTC time>)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_plot_option(parser, "figure8.png",
                     "position error, compliance error, system energy vs time, tip path")
+
+
+def _modes(args: argparse.Namespace) -> tuple[str, ...]:
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    if not modes or any(m not in MODES for m in modes) or len(set(modes)) != len(modes):
+        raise UmarmError(f"--modes {args.modes!r}: expected a comma-separated subset of {', '.join(MODES)}")
+    return modes
 
 
 def _check(args: argparse.Namespace) -> tuple[str, ...]:
@@ -80,6 +105,8 @@ def _progress(method: str, done: float, total: float) -> None:
 
 def run(args: argparse.Namespace) -> int:
     methods = _check(args)
+    modes = _modes(args)
+    mismatch = None if args.mismatch is None else parse_mismatch_option(args.mismatch)
     arm = load_arm(args.arm)
     task = figure8_task(args.cycles, args.period, args.settle, args.lead_in)
     solver = SolverConfig(de_maxiter=args.de_maxiter, de_popsize=args.de_popsize)
@@ -89,8 +116,10 @@ def run(args: argparse.Namespace) -> int:
     if args.clock == "virtual" and "global" in methods:
         raise UmarmError("--clock virtual: the global baseline's update rate is its DE worker's wall-clock "
                          "solve time; use --clock realtime, or --methods iterative")
-    runs = run_figure8(arm, task, out_dir, methods, _progress, solver, clock=args.clock)
-    complete = tuple(runs) == methods and all(
+    runs = run_figure8(arm, task, out_dir, methods, _progress, solver, clock=args.clock, modes=modes,
+                       mismatch=mismatch)
+    labels = tuple(run_label(m, mode, modes) for mode in modes for m in methods)
+    complete = tuple(runs) == labels and all(
         r.exit_code == 0 and str(r.figures.get("stop_cause") or "").startswith("task ")
         for r in runs.values())
     methods = tuple(runs)  # an interrupted benchmark reports the runs it made
@@ -101,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         "period_s": task.trajectory.period_s,
         "duration_s": task.duration_s,
         "tracking_from_s": tracking_start_s(task),
+        "controller_modes": list(modes),
+        "plant": "nominal" if mismatch is None or mismatch.nominal else mismatch.describe(),
         "run_dir": str(out_dir),
         **{m: r.figures for m, r in runs.items()},
         "paper": {"iterative": {"position_rmse_mm": 70.5, "compliance_error": 0.064, "energy_J_mean": 287,
@@ -108,8 +139,9 @@ def run(args: argparse.Namespace) -> int:
                   "global": {"position_rmse_mm": 120.2, "compliance_error": 0.106, "energy_J_mean": 462,
                              "update_rate_hz": 1.3}},
     }
-    if "iterative" in runs:
-        it = runs["iterative"].figures
+    goal_run = run_label("iterative", "umarm", modes)  # the goals are the default controller's
+    if goal_run in runs:
+        it = runs[goal_run].figures
         checks = {
             "position": it["position_rmse_mm"] <= GOALS["iterative_position_rmse_mm_max"],
             "compliance": it["compliance_error"] <= GOALS["iterative_compliance_error_max"],
@@ -143,17 +175,22 @@ def _table(out: dict[str, Any], methods: tuple[str, ...]) -> str:
              f"{out['period_s']:g} s, figures over t >= {out['tracking_from_s']:g} s; {first['clock']} time, "
              f"a node lost after {first['supervision_lost_after_cycles']} silent cycles"
              + (" (relaxed for real time; deployed: 3)" if first["clock"] == "realtime" else ""),
-             f"{'metric':32s}" + "".join(f"{m:>12s}" for m in methods)
+             f"{'metric':32s}" + "".join(f"{m:>17s}" for m in methods)
              + f"{'paper it.':>11s}{'paper gl.':>11s}"]
     for label, key, fmt in rows:
-        cells = "".join(f"{_cell(out[m].get(key), fmt):>12s}" for m in methods)
+        cells = "".join(f"{_cell(out[m].get(key), fmt):>17s}" for m in methods)
         paper = "".join(f"{_cell(out['paper'][m].get(key), '.4g'):>11s}" for m in METHODS)
         lines.append(f"{label:32s}{cells}{paper}")
-    if "global" in out and out["global"].get("de_solve_ms_median") is not None:
-        g = out["global"]
-        lines.append(f"global: {g['de_solutions']} DE solutions, median solve "
-                     f"{g['de_solve_ms_median']:.0f} ms (max {g['de_solve_ms_max']:.0f} ms), "
-                     f"{g['de_generations_mean']:.0f} generations")
+    for m in methods:
+        g = out[m]
+        if g.get("de_solve_ms_median") is not None:
+            lines.append(f"{m}: {g['de_solutions']} DE solutions, median solve "
+                         f"{g['de_solve_ms_median']:.0f} ms (max {g['de_solve_ms_max']:.0f} ms), "
+                         f"{g['de_generations_mean']:.0f} generations")
+    if out["plant"] != "nominal":
+        p = out["plant"]
+        lines.append(f"plant built to tolerance: preset {p['preset']}, seed {p['seed']} (the host's model is "
+                     "nominal; residual monitor off)")
     if "goals" in out:
         g = out["goals"]
         flags = ", ".join(f"{k} {'ok' if g[k] else 'NOT met'}"
@@ -182,11 +219,11 @@ def _plot(folder: Path, runs: dict[str, MethodRun], t_from: float) -> Path:
     import numpy as np
 
     plot_folder(folder)
-    colors = {"iterative": "tab:blue", "global": "tab:orange"}
+    palette = ("tab:blue", "tab:orange", "tab:green", "tab:red")
     fig, axes = plt.subplots(2, 2, figsize=(13, 8))
     (a_pos, a_ce), (a_en, a_xy) = axes
-    for m, r in runs.items():
-        s, c = r.series, colors[m]
+    for k, (m, r) in enumerate(runs.items()):
+        s, c = r.series, palette[k % len(palette)]
         a_pos.plot(s.t, s.tip_err_mm, color=c, lw=1, label=m)
         a_ce.plot(s.t, s.compliance_err, color=c, lw=1, label=m)
         a_en.plot(s.t, s.energy_j, color=c, lw=1, label=m)

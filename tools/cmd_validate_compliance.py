@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--displacement-mm", type=positive_float, default=None,
                         help="largest model displacement of a case's force set (default 3 mm with ideal "
                              "sources, 10 mm with regulators)")
+    parser.add_argument("--mismatch", metavar="PRESET[:SEED]",
+                        help="validate on an arm built to tolerance (plant.mismatch presets: nominal, "
+                             "realistic): the model stays nominal, as the real arm's would")
     parser.add_argument("--json", action="store_true", help="print the full result as JSON")
     add_plot_option(parser, "compliance_validation.png",
                     "per case: model vs simulated tip displacements in the force plane")
@@ -38,7 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _config(args: argparse.Namespace):
     from experiments.compliance_validation import ValidationConfig
 
-    extra = {} if args.displacement_mm is None else {"displacement_m": args.displacement_mm * 1e-3}
+    extra: dict[str, object] = {} if args.displacement_mm is None else {
+        "displacement_m": args.displacement_mm * 1e-3}
+    if args.mismatch is not None:
+        from plant.mismatch import parse_mismatch_option
+
+        extra["mismatch"] = parse_mismatch_option(args.mismatch)
     return ValidationConfig.for_source(args.source, cases=args.cases, directions=args.directions,
                                        seed=args.seed, **extra)
 
@@ -65,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
         print()
     else:
         verdict = "meets" if result.passed else "MISSES"
-        print(f"{result.arm}, {result.source} pressures: mean relative error "
+        plant = "nominal plant" if result.plant == "nominal" else (
+            f"plant built to tolerance ({result.plant['preset']}, seed {result.plant['seed']})")
+        print(f"{result.arm}, {plant}, {result.source} pressures: mean relative error "
               f"{result.mean_relative_error:.4f} (max {result.max_relative_error:.4f}), {verdict} the goal "
               f"<= {result.goal}")
         unsettled = [k + 1 for k, c in enumerate(result.cases) if not c.settled]

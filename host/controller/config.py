@@ -6,7 +6,7 @@ pressure limits are a safety setting the operator must be able to see and tighte
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -56,6 +56,19 @@ class ControllerConfig:
     posture_energy_gain: float = 1.0  # scales the joint-energy posture signal fed to the IK null space
     measured_compliance_every: int = 1  # evaluate C_x at the measured state every n cycles (logging)
     compliance_update: ComplianceUpdate | None = None  # None: the iterative IC step (the default)
+    # "umarm": IK and IC step on the reference state (q_d, u_d), feedforward on; "paper": Algorithm 1 as
+    # printed, IK and IC step from the measured (q, p) every cycle (host.controller.core explains both).
+    mode: str = "umarm"
+
+
+MODES = ("umarm", "paper")
+
+
+def paper_mode(cfg: ControllerConfig) -> ControllerConfig:
+    """The paper's Algorithm 1 as printed: steps from the measured state, no feedforward (the paper's
+    "PID without feedforward"), the actuator-only K_q (``gravity = False``, which also drops gravity from
+    the model's torque balance the IC and the energy targets use)."""
+    return replace(cfg, mode="paper", feedforward=False, gravity=False)
 
 
 def _pid(f: Fields, d: PidGains, unit_scale: float) -> PidGains:
@@ -90,8 +103,12 @@ def parse_controller(f: Fields) -> ControllerConfig:
             "feedforward",
             "posture_energy_gain",
             "measured_compliance_every",
+            "mode",
         ]
     )
+    mode = f.string("mode", d.mode, choices=MODES)
+    if mode == "paper":  # the mode's own defaults; a file may still set gravity/feedforward explicitly
+        d = paper_mode(d)
     ik = f.sub("ik")
     ik.reject_unknown(["gain", "damping", "max_step_rad", "limit_margin_rad", "barrier_gain", "posture_gain"])
     ikc = IkConfig(
@@ -139,4 +156,5 @@ def parse_controller(f: Fields) -> ControllerConfig:
         feedforward=f.boolean("feedforward", d.feedforward),
         posture_energy_gain=f.number("posture_energy_gain", d.posture_energy_gain, lo=0.0),
         measured_compliance_every=f.integer("measured_compliance_every", d.measured_compliance_every, lo=0),
+        mode=mode,
     )

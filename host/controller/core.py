@@ -11,10 +11,14 @@ Per cycle (the paper's Algorithm 1):
  4. desired joint energies E_d = p_d+ V+ + p_d- V- at q_d; feedforward = p_d (equilibrium pressures);
  5. dual-loop PID per pair on the measured q and p; start-up ramp, slew limit and pressure bounds.
 
-Why the IK and IC iterate on the reference state rather than on the measurement: the measured state lags
-the commands by the pneumatic dynamics, so stepping from it would re-apply the same correction every
-cycle (integrator windup through the plant). The measurement closes the loop in the PIDs, where
-the integral terms remove the model mismatch.
+Why the IK and IC iterate on the reference state rather than on the measurement (mode "umarm", the
+default): the measured state lags the commands by the pneumatic dynamics, so stepping from it would
+re-apply the same correction every cycle (integrator windup through the plant). The measurement closes
+the loop in the PIDs, where the integral terms remove the model mismatch. Mode "paper" is Algorithm 1 as
+the paper prints it, kept so the difference can be measured rather than argued: every cycle the model is
+evaluated at the measured q and the measured leading pressures (trailing from the model's torque
+balance: the IC's decision variables are the 12 leading pressures), and the IK and IC take one step from
+there; no feedforward and the actuator-only K_q (``config.paper_mode``).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from host.controller.config import ControllerConfig
 from host.controller.dual_loop import DualLoop
 from host.controller.ic import ic_step
 from host.controller.ik import ik_step
-from host.controller.reference_model import evaluate_reference
+from host.controller.reference_model import ReferenceState, evaluate_reference
 from host.model.arm import LEADING_MUSCLES, ArmModel
 from host.tasks.compliance import vec
 from host.tasks.spec import Task
@@ -140,11 +144,7 @@ class Controller:
             q_d = q_d + SINGULAR_SEED_RAD * np.where(
                 np.arange(12) % 2 == 0, (-1.0) ** (np.arange(12) // 2), 0.0
             )
-        span = self.p_hi - self.p_lo
-        lo = (self.p_lo + 0.05 * span)[LEADING_MUSCLES]
-        hi = (self.p_hi - 0.05 * span)[LEADING_MUSCLES]
-        u = np.clip(meas.p[LEADING_MUSCLES], lo, hi)
-        self.ref = evaluate_reference(self.arm, q_d, u, self.cfg.gravity)
+        self.ref = evaluate_reference(self.arm, q_d, self._leading_in_band(meas.p), self.cfg.gravity)
         self.origin = self.arm.tip_position(meas.q)
         self.p_start = np.clip(meas.p, self.p_lo, self.p_hi)
         self.p_prev = self.p_start.copy()
@@ -152,6 +152,21 @@ class Controller:
         self.posture_weight = np.zeros(12)
         self.cycle = 0
         self.started = True
+
+    def _leading_in_band(self, p: np.ndarray) -> np.ndarray:
+        """Leading pressures kept 5 % of the range inside the limits: a vented muscle (the start, a
+        stop) has no stiffness, and the model's K_q at zero pressure is singular."""
+        span = self.p_hi - self.p_lo
+        lo = (self.p_lo + 0.05 * span)[LEADING_MUSCLES]
+        hi = (self.p_hi - 0.05 * span)[LEADING_MUSCLES]
+        return np.minimum(np.maximum(p[LEADING_MUSCLES], lo), hi)
+
+    def _measured_state(self, meas: Measurement) -> ReferenceState:
+        """The model at the measured q (inside the IK's limit margin) and measured leading pressures
+        (inside the band of ``_leading_in_band``), as Algorithm 1 reads them each cycle."""
+        margin = self.cfg.ik.limit_margin_rad
+        q = np.minimum(np.maximum(meas.q, self.arm.q_min + margin), self.arm.q_max - margin)
+        return evaluate_reference(self.arm, q, self._leading_in_band(meas.p), self.cfg.gravity)
 
     @staticmethod
     def _check(meas: Measurement) -> None:
@@ -168,7 +183,9 @@ class Controller:
             self.reset(meas)
         self._check(meas)
         arm, cfg = self.arm, self.cfg
-        ref = self.ref  # the reference state left by the previous cycle (or reset)
+        # the state the IK and IC step from: the reference left by the previous cycle (or reset), or in
+        # the paper's mode the model at the measured state
+        ref = self._measured_state(meas) if cfg.mode == "paper" else self.ref
 
         # IK and IC steps on the reference state
         x_d = self.task.x_d(t, self.origin)
@@ -262,7 +279,13 @@ class Controller:
         p = None
         if every and (self.cycle - 1) % every == 0:
             p = np.minimum(np.maximum(meas.p, arm.p_min), arm.p_max)
-        out.x, C_meas = arm.tip_and_compliance(q, p, self.cfg.gravity)  # one pass for both
+        try:
+            with np.errstate(invalid="ignore"):  # the compiled inverse's NaN, answered by the fallback
+                out.x, C_meas = arm.tip_and_compliance(q, p, self.cfg.gravity)  # one pass for both
+        except np.linalg.LinAlgError:
+            # actuator-only K_q (the paper's mode) of a vented arm (the start, a stop) is singular: there
+            # is no compliance to report this cycle, only the tip
+            out.x, C_meas = arm.tip_position(q), None
         if C_meas is not None:
             out.C_meas = C_meas
         return out

@@ -24,8 +24,11 @@ SIGMA = np.array([1.0, -1.0, 1.0, -1.0])  # +1 leading, -1 trailing, per muscle 
 class Routing:
     """Per-U-joint pulley constants, precomputed as (6, 1) columns for broadcasting."""
 
-    def __init__(self, morph: Morphology) -> None:
-        self.L0 = morph.nominal_length_m.reshape(N_UJOINTS, 4)
+    def __init__(self, morph: Morphology, rest_length_m: np.ndarray | None = None) -> None:
+        # rest_length_m (24,): per-muscle installed lengths of an arm built to tolerance (the plant's
+        # mismatch); the model itself always takes the morphology's one length per muscle type.
+        L0 = morph.nominal_length_m if rest_length_m is None else np.asarray(rest_length_m, dtype=float)
+        self.L0 = L0.reshape(N_UJOINTS, 4)
         r = morph.pulley_radius.reshape(N_UJOINTS, 2)
         self.r0 = r[:, :1]
         self.r1 = r[:, 1:]

@@ -63,7 +63,7 @@ def test_baseline_rest_pose_is_singular_along_the_arm(baseline: ArmModel) -> Non
         c = st.principal_compliance
         assert c[0] / c[-1] < 1e-6
         assert abs(st.principal_directions[2, 0]) == pytest.approx(1.0)  # the stiff axis is the arm axis z
-        assert 0.05 <= c[-1] <= 0.5  # paper: tip compliance of order 0.05-0.5 m/N
+        assert 0.05 <= c[-1] <= 0.5  # the order of the paper's S-curve compliances (0.078-0.089 m/N)
 
 
 def test_s_curve_rest_pose_has_three_finite_positive_compliances(s_curve: ArmModel) -> None:
