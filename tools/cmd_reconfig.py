@@ -21,8 +21,11 @@ from tools.argtypes import non_negative_int, positive_int
 from tools.plotting import add_plot_option, plot_folder, save_figure
 from umarm_errors import UmarmError
 
-ARMS = ("baseline", "s_curve")
+# the straight stack, the paper's S-curve as this project reads it, and the variant tuned for isotropy
+ARMS = ("baseline", "s_curve", "s_curve_tuned")
 GOALS = {"baseline_isotropy_max": 0.05, "s_curve_isotropy_min": 0.85}
+PAPER = {"baseline": {"isotropy": 0.0},
+         "s_curve": {"isotropy": 0.88, "principal_stiffness_N_per_m": [12.8, 11.9, 11.2]}}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="random seed (optimiser starts, workspace)")
 
 
-def _report(study: IsotropyStudy) -> dict[str, object]:
+def _report(study: IsotropyStudy, arm: ArmModel) -> dict[str, object]:
     return {
         "isotropy": study.isotropy,
         "principal_stiffness_N_per_m": study.principal_stiffness,
@@ -42,7 +45,24 @@ def _report(study: IsotropyStudy) -> dict[str, object]:
         "pressures_kPa": (study.p / 1e3).tolist(),
         "energy_J": study.energy_J,
         "equilibrium_residual_Nm": study.residual_Nm,
+        "at_paper_stiffness": _at_paper_stiffness(study, arm),
     }
+
+
+def _at_paper_stiffness(study: IsotropyStudy, arm: ArmModel) -> dict[str, object] | None:
+    """The same pressure pattern scaled so its stiffest direction has the paper's 12.8 N/m, evaluated
+    through the model: with gravity off the stiffness is linear in the pressures and isotropy does not
+    change, so the stiffness level is the pressure level's, not the geometry's (None when singular)."""
+    k = study.principal_stiffness
+    if k[0] is None:
+        return None
+    scale = PAPER["s_curve"]["principal_stiffness_N_per_m"][0] / k[0]  # type: ignore[index]
+    p = study.p * scale
+    w = np.linalg.eigvalsh(arm.task_compliance(np.zeros(12), p, gravity=False))
+    return {"pressure_scale": float(scale), "mean_pressure_kPa": float(p.mean() / 1e3),
+            "principal_stiffness_N_per_m": [float(1.0 / c) for c in w],
+            "isotropy": float(w[0] / w[-1]),
+            "within_limits": bool(np.all(p >= arm.p_min - 1e-6) and np.all(p <= arm.p_max + 1e-6))}
 
 
 def _stiff_text(k: list[float | None]) -> str:
@@ -60,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     arms = {name: load_arm(name) for name in ARMS}
     studies = {name: isotropy_study(arm, args.seed) for name, arm in arms.items()}
     t_iso = time.perf_counter() - t0
-    out: dict[str, object] = {name: _report(st) for name, st in studies.items()}
+    out: dict[str, object] = {name: _report(st, arms[name]) for name, st in studies.items()}
+    out["paper"] = PAPER
     out["goals"] = {
         "baseline_isotropy_max": GOALS["baseline_isotropy_max"],
         "s_curve_isotropy_min": GOALS["s_curve_isotropy_min"],
@@ -72,13 +93,22 @@ def run(args: argparse.Namespace) -> int:
         rng = np.random.default_rng(args.seed)
         spaces = {name: sample_workspace(arm, args.samples, rng) for name, arm in arms.items()}
         out["plot"] = str(_plot(args.plot, arms, studies, spaces))
+    met = bool(out["goals"]["met"])  # type: ignore[index]
     if args.json:
         print(json.dumps(out))
-        return 0
+        return 0 if met else 1
     for name, st in studies.items():
         print(f"{name}: isotropy {st.isotropy:.3f}, "
               f"principal stiffness {_stiff_text(st.principal_stiffness)} N/m, "
               f"energy {st.energy_J:.0f} J, q = 0 residual {st.residual_Nm:.1e} N m")
+        level = out[name]["at_paper_stiffness"]  # type: ignore[index]
+        if level is not None:
+            print(f"  x {level['pressure_scale']:.3f} (mean {level['mean_pressure_kPa']:.0f} kPa): "
+                  f"{_stiff_text(level['principal_stiffness_N_per_m'])} N/m, isotropy "
+                  f"{level['isotropy']:.3f}")
+        if name in PAPER:
+            print(f"  paper: isotropy {PAPER[name]['isotropy']}"
+                  + (f", {PAPER[name]['principal_stiffness_N_per_m']} N/m" if name == "s_curve" else ""))
         print("  pressures (kPa), rows = U-joints, [axis0+, axis0-, axis1+, axis1-]:")
         for row in st.p.reshape(6, 4) / 1e3:
             print("   " + " ".join(f"{x:7.1f}" for x in row))
@@ -87,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
           f"{'met' if out['goals']['met'] else 'NOT met'}; isotropy optimisation {t_iso:.2f} s")  # type: ignore[index]
     if args.plot:
         print(f"wrote {out['plot']}")
-    return 0
+    return 0 if met else 1
 
 
 # ------------------------------------------------------------------------------------------ plotting
@@ -99,20 +129,20 @@ def _plot(folder: Path, arms: dict[str, ArmModel], studies: dict[str, IsotropySt
     import matplotlib.pyplot as plt
 
     plot_folder(folder)
-    fig = plt.figure(figsize=(19, 9.5))
+    fig = plt.figure(figsize=(19, 4.75 * len(arms)))
     for r, (name, arm) in enumerate(arms.items()):
         st, ws = studies[name], spaces[name]
         frames, tip = arm.fk(np.zeros(12))
         pts = np.vstack([frames[:, :3, 3], tip])
-        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
+        ax = fig.add_subplot(len(arms), 4, 4 * r + 1, projection="3d")
         ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], "o-", color="0.2", lw=3)
         ax.set_title(f"{name}: q = 0 skeleton (joints and tip)")
         _equal_3d(ax, pts, "m")
-        ax = fig.add_subplot(2, 4, 4 * r + 2, projection="3d")
+        ax = fig.add_subplot(len(arms), 4, 4 * r + 2, projection="3d")
         _ellipsoid(ax, st)
         ax.set_title(f"{name}: tip compliance ellipsoid, isotropy {st.isotropy:.2f}")
         for c, plane in enumerate(("xz", "yz")):
-            ax = fig.add_subplot(2, 4, 4 * r + 3 + c)
+            ax = fig.add_subplot(len(arms), 4, 4 * r + 3 + c)
             sec = ws.section(plane)
             ax.scatter(sec[:, 0], sec[:, 1], s=2, color="tab:blue", alpha=0.5,
                        label=f"reachable tip ({len(sec)} samples in the slab)")

@@ -23,8 +23,8 @@ def cli_json() -> dict:
     return json.loads(buf.getvalue())
 
 
-def test_json_has_both_arms_with_the_issue_keys(cli_json: dict) -> None:
-    for name in ("baseline", "s_curve"):
+def test_json_has_every_arm_with_the_issue_keys(cli_json: dict) -> None:
+    for name in ("baseline", "s_curve", "s_curve_tuned"):
         rep = cli_json[name]
         assert len(rep["principal_stiffness_N_per_m"]) == 3
         assert len(rep["pressures_kPa"]) == 24
@@ -43,6 +43,24 @@ def test_baseline_is_singular_and_s_curve_near_isotropic(cli_json: dict) -> None
     c = np.array(s["principal_compliance_m_per_N"])
     assert k == pytest.approx(1.0 / c)
     assert list(k) == sorted(k, reverse=True)
+
+
+def test_the_paper_reading_is_near_the_papers_isotropy_and_the_tuned_variant_a_sphere(cli_json: dict) -> None:
+    paper = cli_json["paper"]["s_curve"]["isotropy"]
+    assert cli_json["s_curve"]["isotropy"] == pytest.approx(paper, abs=0.05)
+    assert cli_json["s_curve_tuned"]["isotropy"] > 0.99
+
+
+@pytest.mark.parametrize("name", ["s_curve", "s_curve_tuned"])
+def test_the_stiffness_level_is_the_pressure_level(cli_json: dict, name: str) -> None:
+    """Scaling the isotropic pressures to the paper's stiffest 12.8 N/m keeps the isotropy: the level of
+    the paper's 12 N/m is a pressure level, the geometry sets the isotropy."""
+    rep = cli_json[name]
+    level = rep["at_paper_stiffness"]
+    assert level["principal_stiffness_N_per_m"][0] == pytest.approx(12.8, rel=1e-9)
+    assert level["isotropy"] == pytest.approx(rep["isotropy"], rel=1e-9)
+    assert level["pressure_scale"] < 1 and level["within_limits"]
+    assert cli_json["baseline"]["at_paper_stiffness"] is None  # singular: no stiffest direction to scale
 
 
 @pytest.mark.parametrize("name", ["baseline", "s_curve"])
@@ -87,8 +105,8 @@ def test_plot_writes_png(tmp_path, capsys: pytest.CaptureFixture[str], monkeypat
     assert (tmp_path / "reconfig.png").stat().st_size > 10_000
     assert "isotropy" in capsys.readouterr().out
     labels, legends = seen["labels"], seen["legends"]
-    assert len(labels) == 8
-    for row in (0, 4):  # per arm: skeleton (m), ellipsoid (mm/N), two sections (m)
+    assert len(labels) == 12
+    for row in (0, 4, 8):  # per arm: skeleton (m), ellipsoid (mm/N), two sections (m)
         assert labels[row] == ("x [m]", "y [m]", "z [m]")
         assert labels[row + 1] == ("x [mm/N]", "y [mm/N]", "z [mm/N]")
         assert labels[row + 2][:2] == ("x [m]", "z [m]") and labels[row + 3][:2] == ("y [m]", "z [m]")
