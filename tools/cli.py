@@ -31,6 +31,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  "reconfiguration study (paper Fig. 8): baseline vs S-curve isotropy at q = 0"),
     "ic-benchmark": ("tools.cmd_ic_benchmark",
                      "static IC benchmark (paper Table I): iterative IK+IC vs differential evolution"),
+    "ic-tradeoff": ("tools.cmd_ic_tradeoff",
+                    "Table I as curves: error and time vs posture spread, error-time fronts of both solvers"),
     "figure8": ("tools.cmd_figure8", "figure-8 with compliance switching (paper Fig. 5): iterative vs DE"),
     "replay": ("tools.cmd_replay", "replay a CAN trace's pressure targets into the plant (paper Fig. 7)"),
     "compare": ("tools.cmd_compare", "compare two run folders' metrics side by side, with differences"),
