@@ -196,3 +196,16 @@ def test_a_run_that_stopped_during_start_up_still_plots(tmp_path) -> None:
     runs = {"iterative": MethodRun("iterative", Path("."), 3, empty, {}),
             "global": MethodRun("global", Path("."), 0, ok, {})}
     assert cmd._plot(tmp_path, runs, 1.0).is_file()
+
+
+@pytest.mark.parametrize(("option", "value", "words"), [
+    ("--modes", "umarm,algorithm1", "--modes 'umarm,algorithm1'"),
+    ("--mismatch", "exact", "--mismatch 'exact'"),
+])
+def test_bad_mode_or_mismatch_is_one_line_exit_2(capsys: pytest.CaptureFixture[str], option: str, value: str,
+                                                 words: str) -> None:
+    from tools.cli import main
+
+    assert main(["figure8", option, value]) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err

@@ -135,3 +135,18 @@ def test_the_mismatch_option_reads_preset_and_seed() -> None:
         parse_mismatch_option("exact")
     with pytest.raises(ConfigError, match="seed after ':'"):
         parse_mismatch_option("realistic:x")
+
+
+def test_a_scenario_builds_the_emulated_arm_to_tolerance_and_reports_it() -> None:
+    from bench.runner import EmulatedArm
+
+    sc = parse_scenario({"scenario": {"seed": 2}, "plant": {"preset": "realistic"}}, "s.toml")
+    emulated = EmulatedArm("baseline", sc, with_mocap=False)
+    built = draw(PlantMismatch(PRESETS["realistic"], 2, "realistic"))
+    assert np.array_equal(emulated.bank.hardware.sensor.gain, built.sensor_gain)
+    assert np.array_equal(emulated.plant.muscles.B, load_arm("baseline").morph.fiber_length_m
+                          * built.fiber_length_scale)
+    report = emulated.report()["plant_mismatch"]
+    assert report["preset"] == "realistic" and report["seed"] == 2
+    assert EmulatedArm("baseline", parse_scenario({}, "n.toml"), with_mocap=False).report()[
+        "plant_mismatch"] is None
