@@ -57,9 +57,9 @@ from host.can_io import open_bus
 from host.config import HostConfig
 from host.model.arm import ArmModel, load_arm
 from host.pose_source import PoseSource
+from host.rates import MAX_RATE_HZ
 from host.runlog.run_folder import RunFolder
 from host.runlog.summary import write_summary
-from host.scheduler import MAX_RATE_HZ
 from host.tasks.spec import Task, load_task
 from host.unix_bus import UnixDatagramBus
 from plant.mocap_udp import MocapSender

@@ -25,11 +25,11 @@ import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from host.rates import MAX_RATE_HZ
 from host.streaming import Quantiles
 
 TIMING_LO_NS, TIMING_HI_NS = 1e3, 1e11  # cycle timing percentiles to 0.1 % between 1 us and 100 s
 
-MAX_RATE_HZ = 1000.0
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.hil_case import run_case
-    from host.scheduler import MAX_RATE_HZ
+    from host.rates import MAX_RATE_HZ
     from tools.progress import ProgressBar
     from umarm_errors import UmarmError
 

@@ -13,7 +13,7 @@ import argparse
 import sys
 import time
 
-from host.scheduler import MAX_RATE_HZ
+from host.rates import MAX_RATE_HZ
 from tools.argtypes import positive_float
 
 
