@@ -382,8 +382,9 @@ class HostApp:
     def _check_residuals(self, meas: Measurement) -> Stop | None:
         """The residual monitor's cycle, on the measured pose and the pressures as the nodes reported them
         (never the hold-others fallback: a stale node is not judged). A pair it finds faulty is logged
-        and, by ``[residuals] policy``, stops the arm or leaves the loop (vented over ``stop_ramp_s``,
-        like a lost node's pair under hold-others, and never rejoins: a sensor does not heal)."""
+        and, by ``[residuals] policy``, stops the arm, leaves the loop (vented over ``stop_ramp_s``,
+        like a lost node's pair under hold-others, and never rejoins: a sensor does not heal) or, under
+        ``report``, stays in the loop with only the log line."""
         assert self.residuals is not None
         sup = self.sup
         usable = sup.usable() & sup.required & (sup.state == NodeState.OPERATIONAL)
@@ -399,6 +400,8 @@ class HostApp:
         found = self.residuals.update(now, meas.q, sup.pressure_pa, self.p_cmd_pa, usable)
         for f in found:
             self._log_residual(f)
+        if self.cfg.residuals.policy == "report":
+            return None
         if found and self.cfg.residuals.policy == "stop":
             causes = "; ".join(f.cause for f in found)
             return Stop(f"residual fault: {causes}", EstopReason.SUPERVISION, EXIT_SAFE_STOP)

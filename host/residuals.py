@@ -38,7 +38,9 @@ import numpy as np
 
 from host.model.arm import LEADING_MUSCLES, TRAILING_MUSCLES, ArmModel
 
-POLICIES = ("stop", "isolate")
+# "report": findings are logged and counted (events.log, summary.json) and nothing is done -- how a
+# detector is commissioned on a new arm, whose own model error it has not been shown yet
+POLICIES = ("stop", "isolate", "report")
 ONSET_WINDOW_S = 0.1  # a bias's reading step is regulated away by its node within this (a few cycles)
 N_PAIRS = 12
 
@@ -46,7 +48,8 @@ N_PAIRS = 12
 @dataclass(frozen=True)
 class ResidualConfig:
     enabled: bool = True
-    policy: str = "stop"  # "stop": safe stop of the arm; "isolate": the pair out of the loop, vented
+    policy: str = "stop"  # "stop": safe stop of the arm; "isolate": the pair out of the loop, vented;
+    # "report": logged only (see POLICIES)
     filter_s: float = 0.03  # first-order low-pass of d_r (one bad sample never reaches the allowance)
     # CUSUM k: above what motion and model error give (nominal runs <= 10.4 kPa filtered) and above a
     # 15 kPa bias (up to 17.9 kPa in bench/scenarios/hil/sensor_bias_drift.toml), the detection floor
