@@ -1,4 +1,5 @@
-"""Small pure geometry helpers for the visual logs (ellipsoid axes of a compliance matrix)."""
+"""Small pure geometry helpers: quaternion <-> rotation matrix, and the ellipsoid axes of a compliance matrix
+(the visual logs). The pose bridge's joint reconstruction and the logs share these conversions."""
 
 from __future__ import annotations
 
@@ -23,6 +24,32 @@ def rotation_to_quaternion_xyzw(R: np.ndarray) -> np.ndarray:
         q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
     q = np.asarray(q)
     return q / np.linalg.norm(q)
+
+
+def quaternion_wxyz_to_rotation(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of quaternions (n, 4) given as (w, x, y, z), the mocap datagram's and
+    MuJoCo's order. Normalised first: a mocap SDK's float32 quaternions are unit only to ~1e-7."""
+    q = np.asarray(quat, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty((*q.shape[:-1], 3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def rotation_to_quaternion_wxyz(R: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of one rotation matrix, w >= 0 (the datagram's order; one sign for one rotation)."""
+    x, y, z, w = rotation_to_quaternion_xyzw(R)
+    q = np.array([w, x, y, z])
+    return -q if w < 0 else q
 
 
 def compliance_ellipsoid(C: np.ndarray, metres_per_unit: float) -> tuple[np.ndarray, np.ndarray]:

@@ -35,6 +35,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("tools.cmd_replay", "replay a CAN trace's pressure targets into the plant (paper Fig. 7)"),
     "compare": ("tools.cmd_compare", "compare two run folders' metrics side by side, with differences"),
     "hil": ("tools.cmd_hil", "one HIL scenario (faults, task, expectations) in virtual or real time"),
+    "pose-bridge": ("tools.cmd_pose_bridge",
+                    "motion-capture link poses -> joint angles -> the host's pose datagrams"),
 }
 
 

@@ -18,6 +18,7 @@ from bench.hil_case import parse_case
 from bench.scenario import load_scenario
 from host.config import load_host_config
 from host.model.arm import load_arm
+from host.pose_bridge import DEFAULT_BODIES, load_calibration
 from host.tasks.spec import load_task
 from node_emulator.config import load_config
 
@@ -32,6 +33,7 @@ READERS: dict[str, Callable[[Path], object]] = {
     "hil-case": lambda p: parse_case(load_scenario(p), str(p)),
     "morphology": load_arm,
     "node-config": load_config,
+    "pose-calibration": lambda p: load_calibration(p, load_arm("baseline"), DEFAULT_BODIES),
 }
 
 
