@@ -103,9 +103,10 @@ class BenchBus:
         t0 = self.bank.time
         self._t_end = t0 + dt
         self._dt = dt
-        self._chamber = chamber_gauge_pa
-        self._flow = np.zeros(self.bank.n)
         self._update_faults(t0, self._t_end)
+        tube = self.hooks.tube_of  # miswired: node i's valve and sensor on muscle tube[i]'s chamber
+        self._chamber = chamber_gauge_pa if tube is None else chamber_gauge_pa[tube]
+        self._flow = np.zeros(self.bank.n)
 
     def advance_to(self, t: float) -> None:
         """Run the wire (and the nodes, where a frame reaches them) up to ``t`` inside the current step,
@@ -123,7 +124,13 @@ class BenchBus:
             self._flow += bank.advance(sub, self._chamber) * sub
         self._collect_node_frames()
         self._deliver(self.wire.advance(t_end))
-        return self._flow / dt if dt > 0 else self._flow
+        flow = self._flow / dt if dt > 0 else self._flow
+        tube = self.hooks.tube_of
+        if tube is None:
+            return flow
+        into = np.zeros_like(flow)
+        into[tube] = flow  # each valve's flow goes into the chamber its tube reaches
+        return into
 
     @property
     def step_end(self) -> float:

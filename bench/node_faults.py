@@ -13,6 +13,10 @@ exactly what it did.
 - ``node_reboot``: powered off for the fault's duration, then powered on: it returns in BOOT.
 - ``stuck_valve``: the spool freezes where it is. ``sensor_bias`` / ``sensor_drift``: the sensor reads
   ``bias_kpa`` / ``rate_kpa_s * (t - start_s)`` high (negative values read low).
+- ``miswired``: the two nodes' tubes are swapped: each node's valve fills, and its sensor reads, the
+  other node's muscle (the bench's tube map, ``BankHooks.set_tubes``).
+- ``sensor_dead``: the sensor output stuck at its 0 kPa code (in range, no fault flag): the regulator
+  opens the valve fully on any target. ``sensor_inverted``: the sensor reads minus the pressure.
 - ``leak``: the chamber vents through a leak orifice of ``conductance_l_s_bar``. ``supply_drop``: the
   supply pressure at the nodes' valves (all nodes unless ``nodes`` names some) falls to ``supply_kpa``.
 """
@@ -22,6 +26,7 @@ from __future__ import annotations
 import math
 
 import can
+import numpy as np
 
 from bench.can_faults import FaultLog
 from bench.node_hooks import NodeFaultHooks
@@ -42,6 +47,9 @@ class NodeFaults:
         self.offset: dict[int, float] = {}
         self.leak: dict[int, float] = {}  # node -> leak conductance, dm^3/(s bar)
         self.supply: dict[int, float] = {}  # node -> supply gauge pressure, kPa (absent = nominal)
+        self.dead: set[int] = set()
+        self.inverted: set[int] = set()
+        self.tubes = np.arange(N_NODES)  # node index -> muscle index its tube goes to
         self._was_active: set[int] = set()
 
     def update(self, t: float) -> list[tuple[can.Message, str]]:
@@ -52,6 +60,9 @@ class NodeFaults:
         offset: dict[int, float] = {}
         leak: dict[int, float] = {}
         supply: dict[int, float] = {}
+        dead: set[int] = set()
+        inverted: set[int] = set()
+        tubes = np.arange(N_NODES)
         errors: list[tuple[can.Message, str]] = []
         for spec in self.specs:
             active = spec.active(t)
@@ -81,6 +92,13 @@ class NodeFaults:
             elif spec.type == "leak":  # parallel leaks add their conductances
                 for nn in nodes:
                     leak[nn] = leak.get(nn, 0.0) + float(spec.params["conductance_l_s_bar"])
+            elif spec.type == "miswired":  # tubes of the two nodes swapped (a second swap composes)
+                a, b = spec.nodes[0] - 1, spec.nodes[1] - 1
+                tubes[[a, b]] = tubes[[b, a]]
+            elif spec.type == "sensor_dead":
+                dead |= nodes
+            elif spec.type == "sensor_inverted":
+                inverted |= nodes
             elif spec.type == "supply_drop":  # the lowest supply wins
                 for nn in nodes or range(1, N_NODES + 1):
                     supply[nn] = min(supply.get(nn, math.inf), float(spec.params["supply_kpa"]))
@@ -102,6 +120,13 @@ class NodeFaults:
         for nn in sorted(set(supply) | set(self.supply)):
             if supply.get(nn) != self.supply.get(nn):
                 h.set_supply_kpa(nn, supply.get(nn))
+        for nn in sorted(dead ^ self.dead):
+            h.set_sensor_dead(nn, nn in dead)
+        for nn in sorted(inverted ^ self.inverted):
+            h.set_sensor_inverted(nn, nn in inverted)
+        if not np.array_equal(tubes, self.tubes):
+            h.set_tubes(tubes)
         self.isolated, self.off, self.stuck, self.offset = isolated, off, stuck, offset
         self.leak, self.supply = leak, supply
+        self.dead, self.inverted, self.tubes = dead, inverted, tubes
         return errors

@@ -8,7 +8,10 @@
   watchdog has to act;
 - power cycle (node reboot): ``NodeBank.cut_power(nn)`` (silent, firmware halted, valve de-energised)
   and ``NodeBank.restore_power(nn)`` (BOOT with fresh receiver state and alive counters 0);
-- ``NodeBank.inject_valve_stuck`` and ``NodeBank.inject_sensor_fault`` (offset only, rail healthy).
+- ``NodeBank.inject_valve_stuck`` and ``NodeBank.inject_sensor_fault`` (an offset; a dead sensor: the
+  output stuck at its 0 kPa code), ``NodeBank.inject_sensor_inverted``;
+- the tubes between the valves and the muscles (``miswired``): not a node's own hardware, so held here
+  (``tube_of``) and applied by ``bench.bus_side.BenchBus`` where the chamber pressures meet the valves.
 
 The fault injector talks to the interface, so another node emulation (or a rig with relays on real
 nodes' power and CAN lines) can stand behind it.
@@ -19,8 +22,10 @@ from __future__ import annotations
 from typing import Protocol
 
 import can
+import numpy as np
 
 from node_emulator.bank import NodeBank
+from node_emulator.sensor import ZERO_FRACTION
 
 
 class NodeFaultHooks(Protocol):
@@ -47,12 +52,24 @@ class NodeFaultHooks(Protocol):
     def set_supply_kpa(self, nn: int, kpa: float | None) -> None:
         """Node ``nn``'s supply gauge pressure (None = the nominal supply)."""
 
+    def set_sensor_dead(self, nn: int, dead: bool) -> None:
+        """Node ``nn``'s sensor output stuck at its 0 kPa code (in range: the firmware sees no fault)."""
+
+    def set_sensor_inverted(self, nn: int, inverted: bool) -> None:
+        """Node ``nn``'s sensor reads minus the pressure."""
+
+    def set_tubes(self, tube_of: np.ndarray) -> None:
+        """Which muscle's chamber each node's valve and sensor are connected to (index 0..23 per node)."""
+
 
 class BankHooks:
     """``NodeFaultHooks`` on a NodeBank, plus the bank's frame paths (which honour isolation)."""
 
     def __init__(self, bank: NodeBank) -> None:
         self.bank = bank
+        self.tube_of: np.ndarray | None = None  # None: node i on muscle i (the nominal wiring)
+        self._dead: set[int] = set()
+        self._offset: dict[int, float] = {}
 
     def set_isolated(self, nn: int, isolated: bool) -> None:
         self.bank.isolate(nn, isolated)
@@ -67,7 +84,24 @@ class BankHooks:
         self.bank.inject_valve_stuck(nn, stuck)
 
     def set_sensor_offset(self, nn: int, offset_kpa: float) -> None:
-        self.bank.inject_sensor_fault(nn, rail_fraction=None, offset_kpa=float(offset_kpa))
+        self._offset[nn] = float(offset_kpa)
+        self._apply_sensor(nn)
+
+    def set_sensor_dead(self, nn: int, dead: bool) -> None:
+        (self._dead.add if dead else self._dead.discard)(nn)
+        self._apply_sensor(nn)
+
+    def _apply_sensor(self, nn: int) -> None:
+        """Offset and dead output are one call on the bank: set both from what is in force."""
+        self.bank.inject_sensor_fault(nn, rail_fraction=ZERO_FRACTION if nn in self._dead else None,
+                                      offset_kpa=self._offset.get(nn, 0.0))
+
+    def set_sensor_inverted(self, nn: int, inverted: bool) -> None:
+        self.bank.inject_sensor_inverted(nn, inverted)
+
+    def set_tubes(self, tube_of: np.ndarray) -> None:
+        t = np.asarray(tube_of, dtype=np.intp)
+        self.tube_of = None if np.array_equal(t, np.arange(t.size)) else t.copy()
 
     def set_leak(self, nn: int, conductance_l_s_bar: float) -> None:
         self.bank.inject_leak(nn, conductance_l_s_bar)

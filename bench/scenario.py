@@ -78,6 +78,7 @@ class FaultType:
     params: Mapping[str, Param]
     nodes: str = "optional"  # "required", "optional" or "none"
     one_node: bool = False
+    node_count: int = 0  # exactly this many nodes (0: any number)
     help: str = ""
 
 
@@ -123,6 +124,15 @@ FAULT_TYPES: dict[str, FaultType] = {
                                                         "a gauge pressure 0..1000 kPa")},
                              help="the supply pressure at the nodes' valves (default all nodes) falls to "
                                   "supply_kpa: a compressor or regulator failing, a kinked supply line"),
+    "miswired": FaultType(NODE, {"mode": _choice("tubes", "tubes")}, nodes="required", node_count=2,
+                          help="the two nodes' tubes are swapped: each node's valve fills, and its sensor "
+                               "reads, the other's muscle (an assembly error commissioning must find)"),
+    "sensor_dead": FaultType(NODE, {}, nodes="required",
+                             help="the sensor output is stuck at its 0 kPa code (in range, so the firmware "
+                                  "flags nothing): the regulator opens the valve fully on any target"),
+    "sensor_inverted": FaultType(NODE, {}, nodes="required",
+                                 help="the sensor reads minus the pressure (leads or ports swapped): the "
+                                      "regulator fills while the reading falls, until its rail check trips"),
     "mocap_dropout": FaultType(MOCAP, {"probability": _prob()}, nodes="none",
                                help="motion-capture frames lost"),
     "mocap_latency": FaultType(MOCAP, {"latency_s": _nonneg(), "jitter_s": _nonneg(0.0)}, nodes="none",
@@ -358,6 +368,8 @@ def _parse_fault(c: _Checker, k: int, raw: Any) -> FaultSpec:
         raise ConfigError(f"{c.source}: {where}.nodes is missing: {kind} needs the node numbers it acts on")
     if ft.one_node and len(nodes) != 1:
         raise c.fail(f"{where}.nodes", list(nodes), f"exactly one node for {kind}")
+    if ft.node_count and len(nodes) != ft.node_count:
+        raise c.fail(f"{where}.nodes", list(nodes), f"exactly {ft.node_count} nodes for {kind}")
     messages = c.messages(f"{where}.messages", raw["messages"]) if "messages" in raw else ()
     direction = raw.get("direction", "both")
     if direction not in DIRECTIONS:

@@ -210,6 +210,10 @@ class NodeBank:
         and/or add a calibration offset."""
         self.hardware.sensor.force(self.node(nn).i, rail_fraction, offset_kpa)
 
+    def inject_sensor_inverted(self, nn: int, inverted: bool = True) -> None:
+        """Node ``nn``'s sensor reads minus the chamber pressure (the bench's ``sensor_inverted``)."""
+        self.hardware.sensor.set_inverted(self.node(nn).i, inverted)
+
     def inject_valve_stuck(self, nn: int, stuck: bool = True) -> None:
         """Freeze (or free) node ``nn``'s valve spool where it is."""
         self.hardware.valve.stuck[self.node(nn).i] = bool(stuck)

@@ -106,7 +106,7 @@ class NodeHardware:
             mdot = self._advance_compiled(kernel, t, dt, p_gauge)
         else:
             self.regulator.refresh_schedule(self.sensor.measured_kpa)
-            fill_open, exhaust_open = self._ticks_numpy(t, t + dt, p_gauge * 1e-3)
+            fill_open, exhaust_open = self._ticks_numpy(t, t + dt, p_gauge * self.sensor.kpa_per_pa)
             # Flow is linear in each side's opening at the held pressure.
             fill, exhaust = self.valve.unit_flows(p_gauge + self.p_atm_pa,
                                                   self.supply_gauge_pa + self.p_atm_pa, self.p_atm_pa)
@@ -132,7 +132,7 @@ class NodeHardware:
         if sch is not None:
             kernel.schedule_gains(s.measured_kpa, float(sch.grid[0]), sch.inv_step, sch.g, sch.table, sch.row,
                                   reg.gain_fill, reg.gain_exhaust)
-        fill_open, exhaust_open = self._ticks_compiled(kernel, t, t + dt, p_gauge * 1e-3)
+        fill_open, exhaust_open = self._ticks_compiled(kernel, t, t + dt, p_gauge * self.sensor.kpa_per_pa)
         o = v.orifices
         mdot = np.empty(self.n)
         kernel.flows_and_monitor(dt, p_gauge, self.supply_gauge_pa, self.p_atm_pa, o.k, o.b, o.inv_1mb,

@@ -38,6 +38,9 @@ class SensorBank:
         self.code = np.full(n, self.zero)
         self.measured_kpa = np.zeros(n)  # the firmware's reading of the latest code, gauge kPa
         self.extra_offset_kpa = np.zeros(n)
+        # What the sensor element sees per Pa of chamber gauge pressure, in kPa: 1e-3, or -1e-3 for a
+        # bench-injected inverted sensor (reads minus the pressure: ports or bridge leads swapped).
+        self.kpa_per_pa = np.full(n, 1e-3)
         self._noise = np.empty((0, n))
         self._noise_row = 0  # draw noise in blocks: one generator call per NOISE_BLOCK ticks
 
@@ -47,6 +50,10 @@ class SensorBank:
         self.forced = ~np.isnan(self.forced_fraction)
         self.forced_code = np.where(self.forced, np.rint(self.forced_fraction * self.full_code), 0.0)
         self.extra_offset_kpa[i] = float(extra_offset_kpa)
+
+    def set_inverted(self, i: int, inverted: bool) -> None:
+        """Bench fault injection on node index ``i``: the sensor reads minus the pressure (or healthy)."""
+        self.kpa_per_pa[i] = -1e-3 if inverted else 1e-3
 
     def sample(self, mask: np.ndarray | None, true_gauge_kpa: np.ndarray) -> None:
         """Take one ADC sample on the nodes in ``mask`` (a firmware tick; None = all nodes)."""

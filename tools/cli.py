@@ -35,6 +35,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("tools.cmd_replay", "replay a CAN trace's pressure targets into the plant (paper Fig. 7)"),
     "compare": ("tools.cmd_compare", "compare two run folders' metrics side by side, with differences"),
     "hil": ("tools.cmd_hil", "one HIL scenario (faults, task, expectations) in virtual or real time"),
+    "commission": ("tools.cmd_commission",
+                   "check nodes, tubes and sensors one muscle at a time before the first closed loop"),
     "pose-bridge": ("tools.cmd_pose_bridge",
                     "motion-capture link poses -> joint angles -> the host's pose datagrams"),
 }

@@ -37,7 +37,7 @@ class BenchHost:
     def nmt(self, command: int, node_id: int = 0) -> None:
         self.bench.from_host(self.cyclic.nmt(command, self.bench.time, node_id))
 
-    def run(self, seconds: float, targets_kpa: float | None = 100.0, dt: float = 1e-3,
+    def run(self, seconds: float, targets_kpa: float | object | None = 100.0, dt: float = 1e-3,
             rate_hz: float = 150.0, send: bool = True) -> None:
         """Run ``seconds`` of bench time in steps of dt; with ``send`` the cyclic frames go out.
 
@@ -48,7 +48,8 @@ class BenchHost:
         import numpy as np
 
         self.cyclic.period = max(1, round(1.0 / (rate_hz * dt))) * dt
-        self.cyclic.set_pressures(None if targets_kpa is None else np.full(24, targets_kpa * 1e3))
+        self.cyclic.set_pressures(None if targets_kpa is None else
+                                  np.broadcast_to(np.asarray(targets_kpa, dtype=float), (24,)) * 1e3)
         for _ in range(round(seconds / dt)):
             if send:
                 for msg in self.cyclic.due(self.bench.time, self.bench.bank.states):
