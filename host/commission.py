@@ -427,5 +427,14 @@ def format_table(report: CommissionReport) -> list[str]:
         lines.append(f"{r.node:02d}  {r.heartbeats:>4}  {r.state:<16} {f(r.offset_kpa):>10}  "
                      f"{f(r.base_kpa):>8}  {f(r.rise_s, 1e3, '{:.0f}'):>7}  "
                      f"{f(r.fall_s, 1e3, '{:.0f}'):>7}  {moved:>17}  "
-                     f"{'pass' if r.passed else 'FAIL: ' + '; '.join(r.problems)}")
+                     f"{_result(r)}")
     return lines
+
+
+def _result(r: NodeResult) -> str:
+    """``pass`` only for a node every check ran on; a node the procedure stopped before says so."""
+    if not r.passed:
+        return "FAIL: " + "; ".join(r.problems)
+    if r.tested_motion:
+        return "pass"
+    return "not tested: " + ("; ".join(r.notes) if r.notes else "motion checks skipped (see below)")

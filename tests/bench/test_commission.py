@@ -71,6 +71,7 @@ def test_a_dead_and_an_inverted_sensor_are_named_and_their_nodes_stopped(
     assert "node 05 stopped (NMT ENTER_SAFE)" in err
     assert "motion checks skipped" in rep["stopped_early"]
     assert not any(r["tested_motion"] for r in rep["nodes"])  # nothing moved on a failed pressure check
+    assert _row(rep, 7)["notes"] == ["pretension not tested: its antagonist node 08 failed"]
 
 
 @pytest.mark.parametrize(("argv", "message"), [

@@ -34,6 +34,8 @@ OUT_OF_DOMAIN = [
     ("figure8", "--lead-in", "-1"), ("figure8", "--de-maxiter", "0"), ("figure8", "--de-popsize", "0"),
     ("hil", "--rate-hz", "0"), ("hil", "--seed", "-1"),
     ("host", "--rate-hz", "0"), ("host", "--duration", "-1"),
+    ("pose-bridge", "--max-twist-deg", "0"), ("pose-bridge", "--duration", "0"),
+    ("commission", "--max-kpa", "-40"),
     ("ic-benchmark", "--transitions", "0"), ("ic-benchmark", "--seed", "-3"),
     ("ic-benchmark", "--posture-spread", "0"), ("ic-benchmark", "--de-maxiter", "0"),
     ("ic-benchmark", "--de-popsize", "-2"),
