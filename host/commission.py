@@ -189,7 +189,7 @@ class Commissioning:
         t0 = loop.time()
         report = CommissionReport(list(self.results.values()), self.cfg.base_kpa, self.cfg.max_kpa)
         try:
-            report.stopped_early = await self._procedure(report)
+            report.stopped_early = await self._procedure()
         finally:
             try:
                 await self._vent_all()
@@ -200,7 +200,7 @@ class Commissioning:
         report.simulated_s = loop.time() - t0
         return report
 
-    async def _procedure(self, report: CommissionReport) -> str:
+    async def _procedure(self) -> str:
         cfg, rec = self.cfg, self.rec
         await self._wait(cfg.listen_s, send=False)
         self._judge_listen()

@@ -41,6 +41,10 @@ SINKS = [
     ("tools.cmd_step_response", "step_response"), ("experiments.compliance_validation", "run_validation"),
     ("host.perf", "measure"), ("host.lockstep", "run_quasi_static"), ("tools.cmd_bus_report", "analyse"),
 ]
+# Modules that import a stubbed name themselves (``from bench.runner import EmulatedArm``) are stubbed
+# first, so they bind the real one and the stub never outlives this module's tests.
+SINKS = [("bench.commission", "commission_bench"), ("host.pose_bridge", "MocapClient"),
+         ("host.pose_bridge", "PoseSender"), *SINKS]
 RUNS_TO_THE_END = {"compliance", "compare", "dbc-c"}  # fast: exit 0 or 1 is a result, not a failure
 NEVER = ("socketcan", "udp_multicast", "multicast")  # buses a test must not open (DESIGN: no traffic)
 

@@ -5,8 +5,9 @@ would make a virtual-time run depend on how fast the machine is.
 
 The modules allowed a clock, and why: a bus driver (the AF_UNIX transport's own frame stamps and its
 peer discovery), the run folder's name and the trace header (when a run was recorded, for people), and
-the ``umarm perf`` benchmark (it measures CPU time). CPU time of the controller step is measured only
-through a ``cpu_clock`` the caller hands to ``HostApp``.
+the ``umarm perf`` benchmark (it measures CPU time), and the pose bridge (a separate program beside the
+motion-capture SDK: its clock is the source clock of the datagrams it sends). CPU time of the controller
+step is measured only through a ``cpu_clock`` the caller hands to ``HostApp``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ ALLOWED = {
     "runlog/run_folder.py": "the run folder is named after the UTC time it was made",
     "runlog/can_trace.py": "the ASC header names the wall-clock measurement start",
     "perf.py": "umarm perf measures CPU time",
+    "pose_bridge.py": "a program of its own beside the mocap SDK, never in virtual time: its monotonic "
+                      "clock stamps each sample (the datagrams' source clock) and notices a silent mocap",
 }
 CLOCK_MODULES = {"time", "datetime"}
 
