@@ -60,7 +60,7 @@ def build_nodes_to_tolerance(bank: NodeBank, built: MismatchDraw) -> None:
     (node nn = muscle nn - 1). The firmware is not told: it converts and schedules with the datasheet's."""
     hw = bank.hardware
     hw.valve.set_flow_scale(built.valve_flow_scale)
-    hw.sensor.gain = np.asarray(built.sensor_gain, dtype=float).copy()
+    hw.sensor.set_gain(built.sensor_gain)
 
 
 class NodeDrivenPlant:

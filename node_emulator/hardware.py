@@ -106,7 +106,7 @@ class NodeHardware:
             mdot = self._advance_compiled(kernel, t, dt, p_gauge)
         else:
             self.regulator.refresh_schedule(self.sensor.measured_kpa)
-            fill_open, exhaust_open = self._ticks_numpy(t, t + dt, p_gauge * 1e-3)
+            fill_open, exhaust_open = self._ticks_numpy(t, t + dt, p_gauge * self.sensor.kpa_per_pa)
             # Flow is linear in each side's opening at the held pressure.
             fill, exhaust = self.valve.unit_flows(p_gauge + self.p_atm_pa,
                                                   self.supply_gauge_pa + self.p_atm_pa, self.p_atm_pa)
@@ -132,7 +132,7 @@ class NodeHardware:
         if sch is not None:
             kernel.schedule_gains(s.measured_kpa, float(sch.grid[0]), sch.inv_step, sch.g, sch.table, sch.row,
                                   reg.gain_fill, reg.gain_exhaust)
-        fill_open, exhaust_open = self._ticks_compiled(kernel, t, t + dt, p_gauge * 1e-3)
+        fill_open, exhaust_open = self._ticks_compiled(kernel, t, t + dt, p_gauge * self.sensor.kpa_per_pa)
         o = v.orifices
         mdot = np.empty(self.n)
         kernel.flows_and_monitor(dt, p_gauge, self.supply_gauge_pa, self.p_atm_pa, o.k, o.b, o.inv_1mb,
@@ -154,7 +154,7 @@ class NodeHardware:
         exhaust_open = np.empty(self.n)
         passes = kernel.run_ticks(
             t, t_end, true_kpa, clocks.next_tick, clocks.period_global,
-            s.offset_kpa, s.gain, s.extra_offset_kpa, noise, row0, s.scale, s.zero, s.forced, s.forced_code,
+            s.offset_kpa, s.extra_offset_kpa, noise, row0, s.scale, s.zero, s.forced, s.forced_code,
             s.full_code, s.kpa_per_code, s.code, s.measured_kpa,
             reg.target_kpa, reg.kp, reg.integral, reg.ki_h, reg.use_kd, reg.beta, reg.rate, reg.rate_gain,
             reg.last_meas, reg.kd, reg.gain_fill, reg.gain_exhaust, reg.i_limit, reg.regulating,

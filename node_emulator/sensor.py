@@ -38,9 +38,10 @@ class SensorBank:
         self.code = np.full(n, self.zero)
         self.measured_kpa = np.zeros(n)  # the firmware's reading of the latest code, gauge kPa
         self.extra_offset_kpa = np.zeros(n)
-        # The sensor's true gain against the one the firmware converts with (1 = as specified); the bench
-        # sets it for an arm built to tolerance (bench.node_coupling.build_nodes_to_tolerance).
-        self.gain = np.ones(n)
+        # What the sensor element sees per Pa of chamber gauge pressure, in kPa: 1e-3 as specified, times
+        # the element's true gain on an arm built to tolerance (set_gain: the firmware converts with the
+        # nominal one), negative for a bench-injected inverted sensor (ports or bridge leads swapped).
+        self.kpa_per_pa = np.full(n, 1e-3)
         self._noise = np.empty((0, n))
         self._noise_row = 0  # draw noise in blocks: one generator call per NOISE_BLOCK ticks
 
@@ -51,9 +52,17 @@ class SensorBank:
         self.forced_code = np.where(self.forced, np.rint(self.forced_fraction * self.full_code), 0.0)
         self.extra_offset_kpa[i] = float(extra_offset_kpa)
 
+    def set_inverted(self, i: int, inverted: bool) -> None:
+        """Bench fault injection on node index ``i``: the sensor reads minus the pressure (or healthy)."""
+        self.kpa_per_pa[i] = -abs(self.kpa_per_pa[i]) if inverted else abs(self.kpa_per_pa[i])
+
+    def set_gain(self, gain: np.ndarray) -> None:
+        """The sensors as built: each element's gain against the specified one (n,), sign kept."""
+        self.kpa_per_pa = np.sign(self.kpa_per_pa) * 1e-3 * np.asarray(gain, dtype=float)
+
     def sample(self, mask: np.ndarray | None, true_gauge_kpa: np.ndarray) -> None:
         """Take one ADC sample on the nodes in ``mask`` (a firmware tick; None = all nodes)."""
-        kpa = true_gauge_kpa * self.gain + self.offset_kpa + self.extra_offset_kpa
+        kpa = true_gauge_kpa + self.offset_kpa + self.extra_offset_kpa
         if self._noise_row >= self._noise.shape[0]:
             self._noise = self.rng.normal(0.0, self.p.noise_kpa, (NOISE_BLOCK, self.n))
             self._noise_row = 0

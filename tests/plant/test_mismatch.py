@@ -108,8 +108,9 @@ def test_the_node_hardware_is_built_to_tolerance() -> None:
     build_nodes_to_tolerance(bank, d)
     scale = np.concatenate((d.valve_flow_scale, d.valve_flow_scale))
     assert np.allclose(bank.hardware.valve.orifices.k, k_before * scale)
-    bank.hardware.sensor.sample(None, np.full(24, 300.0))
-    reading = bank.hardware.sensor.measured_kpa - bank.hardware.sensor.offset_kpa
+    hw = bank.hardware
+    hw.advance(0.0, 0.002, np.full(24, 300e3))  # the chambers at 300 kPa: every node samples its sensor
+    reading = hw.sensor.measured_kpa - hw.sensor.offset_kpa
     assert np.allclose(reading, 300.0 * d.sensor_gain, atol=2.0)  # quantisation and noise: < 2 kPa
     assert np.max(np.abs(reading - 300.0)) > 2.0  # a 2 % gain error at 300 kPa is visible
 
@@ -143,7 +144,7 @@ def test_a_scenario_builds_the_emulated_arm_to_tolerance_and_reports_it() -> Non
     sc = parse_scenario({"scenario": {"seed": 2}, "plant": {"preset": "realistic"}}, "s.toml")
     emulated = EmulatedArm("baseline", sc, with_mocap=False)
     built = draw(PlantMismatch(PRESETS["realistic"], 2, "realistic"))
-    assert np.array_equal(emulated.bank.hardware.sensor.gain, built.sensor_gain)
+    assert np.array_equal(emulated.bank.hardware.sensor.kpa_per_pa, 1e-3 * built.sensor_gain)
     assert np.array_equal(emulated.plant.muscles.B, load_arm("baseline").morph.fiber_length_m
                           * built.fiber_length_scale)
     report = emulated.report()["plant_mismatch"]
