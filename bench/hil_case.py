@@ -237,10 +237,6 @@ def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "
     """Run the test case of scenario file ``path`` (``umarm hil``); its figures and expectations, also
     written to ``hil.json`` in the run folder. The options replace the file's choices."""
     from bench.scenario import load_scenario
-    from bench.system import run_system
-    from host.model.arm import load_arm
-    from host.runlog.run_folder import RunFolder
-    from host.runlog.summary import write_summary
 
     sc = load_scenario(path)
     case = parse_case(sc, str(path))
@@ -252,6 +248,20 @@ def run_case(path: str | Path, out_dir: str | Path | None = None, clock: str = "
         case = replace(case, arm=arm)
     if seed is not None:
         sc = replace(sc, seed=int(seed))
+    return run_parsed(sc, case, out_dir, clock=clock, progress=progress, announce=announce)
+
+
+def run_parsed(sc: Scenario, case: HilCase, out_dir: str | Path | None = None, clock: str = "virtual",
+               progress: Callable[[float, float], None] | None = None,
+               announce: Callable[[str], None] | None = None) -> CaseResult:
+    """Run an already parsed case: what ``run_case`` does after reading the file. A campaign
+    (``bench.campaign``) builds each point's scenario in memory and runs it through here, so a point and
+    ``umarm hil`` on the same inputs are the same run."""
+    from bench.system import run_system
+    from host.model.arm import load_arm
+    from host.runlog.run_folder import RunFolder
+    from host.runlog.summary import write_summary
+
     arm_model = load_arm(case.arm)
     folder = RunFolder.create(out_dir, command="hil")
     if announce is not None:

@@ -35,6 +35,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("tools.cmd_replay", "replay a CAN trace's pressure targets into the plant (paper Fig. 7)"),
     "compare": ("tools.cmd_compare", "compare two run folders' metrics side by side, with differences"),
     "hil": ("tools.cmd_hil", "one HIL scenario (faults, task, expectations) in virtual or real time"),
+    "campaign": ("tools.cmd_campaign",
+                 "a matrix of HIL scenario points x seeds in parallel (local workers or a Dask cluster)"),
 }
 
 
