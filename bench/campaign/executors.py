@@ -1,7 +1,8 @@
 """Where the points run: one interface (``Executor.run``), two engines.
 
-- ``LocalExecutor``: worker processes on this machine (``concurrent.futures.ProcessPoolExecutor``, spawn:
-  every worker a fresh interpreter, nothing inherited from the parent's state).
+- ``LocalExecutor``: worker processes on this machine (``concurrent.futures.ProcessPoolExecutor``,
+  forkserver, spawn where there is none): every worker forked from a clean server process that has only
+  imported the bench, nothing inherited from the parent's state (its threads, its open buses).
 - ``DaskExecutor``: an existing Dask distributed scheduler (``--cluster tcp://host:8786``; dask-jobqueue
   puts the workers on Slurm/PBS nodes). Chosen over Ray for the install: dask + distributed are about
   2.5 MB of wheels (pure Python), Ray's wheel about 81 MB; both schedule Python callables on remote
@@ -23,6 +24,8 @@ from umarm_errors import UmarmError
 
 Task = Callable[[Any], dict[str, Any]]
 IN_FLIGHT_PER_WORKER = 2
+# Imported once by the fork server; each worker forks from it instead of importing the bench (~2 s) anew.
+PRELOAD = ["bench.campaign.point", "bench.hil_case", "bench.system", "bench.traces", "host.runlog.can_trace"]
 
 
 class Executor(Protocol):
@@ -50,7 +53,12 @@ class LocalExecutor:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        if "forkserver" in multiprocessing.get_all_start_methods():
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(PRELOAD)  # effective when the server starts (once per process)
+        else:
+            ctx = multiprocessing.get_context("spawn")
+        return ProcessPoolExecutor(self.workers, mp_context=ctx)
 
     def run(self, fn: Task, items: Iterable[Any]) -> Iterator[tuple[Any, dict[str, Any] | BaseException]]:
         from concurrent.futures import FIRST_COMPLETED, wait

@@ -41,6 +41,9 @@ def derived(figures: dict[str, Any], detect_fault: int) -> dict[str, Any]:
         "detect_ms": det.get("detect_ms"),
         "detect_cycles": det.get("detect_cycles"),
         "max_chamber_kpa_max": max(chamber) if chamber else None,
+        # the faulted node(s) of faults[detect_fault]: what a sensor fault does to its own chamber
+        "fault_chamber_kpa_max": max((chamber[n - 1] for n in det.get("node") or [] if 0 < n <= len(chamber)),
+                                     default=None),
         "residual_found": bool(res.get("faults")),
         "residual_detect_cycles": res.get("detect_cycles"),
         "lost_count": len(figures.get("lost_nodes") or []),

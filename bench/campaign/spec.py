@@ -52,8 +52,8 @@ from host.fields import Fields, read_toml
 from umarm_errors import ConfigError
 
 # Derived per-run metrics (bench.campaign.point.derived) and the scalar figures of `umarm hil --json`.
-DERIVED = ("stopped", "detect_ms", "detect_cycles", "max_chamber_kpa_max", "residual_found",
-           "residual_detect_cycles", "lost_count")
+DERIVED = ("stopped", "detect_ms", "detect_cycles", "max_chamber_kpa_max", "fault_chamber_kpa_max",
+           "residual_found", "residual_detect_cycles", "lost_count")
 FIGURES = ("exit_code", "cycles", "deadline_misses", "limit_violations", "frames_unaccounted", "tip_rmse_mm",
            "sim_time_s", "supervision_lost_after_cycles", "loop_rate_hz")
 METRICS = ("stopped", "detect_ms", "detect_cycles", "max_chamber_kpa_max", "tip_rmse_mm", "limit_violations",

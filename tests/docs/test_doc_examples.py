@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from bench.campaign.spec import load_campaign
 from bench.hil_case import parse_case
 from bench.scenario import load_scenario
 from host.config import load_host_config
@@ -25,6 +26,15 @@ ROOT = Path(__file__).resolve().parents[2]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 BLOCK = re.compile(r"(?:<!--\s*toml:\s*(?P<kind>[\w-]+)\s*-->\s*\n)?```toml\n(?P<body>.*?)```", re.S)
 
+def _campaign(path: Path) -> object:
+    """A campaign sample names its scenarios as a file in bench/campaigns/ does (../scenarios/...)."""
+    (path.parent / "scenarios").symlink_to(ROOT / "bench" / "scenarios")
+    (path.parent / "campaigns").mkdir()
+    sample = path.parent / "campaigns" / path.name
+    sample.write_bytes(path.read_bytes())
+    return load_campaign(sample)
+
+
 READERS: dict[str, Callable[[Path], object]] = {
     "host-config": load_host_config,
     "task": load_task,
@@ -32,6 +42,7 @@ READERS: dict[str, Callable[[Path], object]] = {
     "hil-case": lambda p: parse_case(load_scenario(p), str(p)),
     "morphology": load_arm,
     "node-config": load_config,
+    "campaign": _campaign,
 }
 
 

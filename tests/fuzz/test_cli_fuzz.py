@@ -40,6 +40,7 @@ SINKS = [
     ("tools.cmd_reconfig", "isotropy_study"), ("tools.cmd_replay", "run_replay"),
     ("tools.cmd_step_response", "step_response"), ("experiments.compliance_validation", "run_validation"),
     ("host.perf", "measure"), ("host.lockstep", "run_quasi_static"), ("tools.cmd_bus_report", "analyse"),
+    ("bench.campaign.runner", "run_campaign"),
 ]
 RUNS_TO_THE_END = {"compliance", "compare", "dbc-c"}  # fast: exit 0 or 1 is a result, not a failure
 NEVER = ("socketcan", "udp_multicast", "multicast")  # buses a test must not open (DESIGN: no traffic)
