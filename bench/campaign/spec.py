@@ -42,6 +42,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -298,7 +299,7 @@ def load_campaign(path: str | Path, count: int | None = None, validate: bool = T
     points = []
     base_docs = {b: read_toml(b, "scenario") for b in bases}
     for base in bases:
-        rel = _rel(base)
+        rel = _rel(base, p)
         for combo in combos:
             for s in range(n_samples):
                 doc = copy.deepcopy(base_docs[base])
@@ -323,11 +324,10 @@ def load_campaign(path: str | Path, count: int | None = None, validate: bool = T
                     description, pass_table is not None)
 
 
-def _rel(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(Path.cwd()))
-    except ValueError:
-        return str(path.resolve())
+def _rel(path: Path, campaign: Path) -> str:
+    """The scenario as the campaign file names it (relative to its folder): a point's key does not depend
+    on the folder the command runs from."""
+    return os.path.relpath(path.resolve(), campaign.resolve().parent)
 
 
 def _validate(points: list[Point], src: str) -> None:
