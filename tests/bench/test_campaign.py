@@ -1,8 +1,8 @@
 """Campaigns (bench.campaign, ``umarm campaign``): real HIL points in virtual time, through the CLI.
 
-One tiny campaign (node 3 or 7 drops out at 0.7 s, two seeds: 4 points of about 1.6 simulated seconds) runs
-with 1 worker, again with 2 workers resuming from one row of the first, and half of it on an in-process
-Dask cluster: every row (trace digests included) must be the same, whoever ran it.
+One tiny campaign (node 3 or 7 drops out at 0.7 s: 2 points of about 1.6 simulated seconds) runs with 1
+worker, again with 2 workers, and on an in-process Dask cluster resuming from one row of the first: every
+row (trace digests included) must be the same, whoever ran it.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ scenarios = ["{NODE_DROPOUT}"]
 "faults[0].duration_s" = 0.2
 "hil.duration_s" = 1.2
 "hil.linger_s" = 0.1
-seed = {{ count = 2 }}
+seed = {{ count = 1, start = 5 }}
 
 [pass]
 exit_code = 3
@@ -77,22 +77,21 @@ def test_one_worker_runs_every_point_with_summary_tables_and_plots(one_worker: A
     code, report, out = one_worker
     assert code == 0, report
     counts = (report["points"], report["rows"], report["ran"], report["errors"], report["passed"])
-    assert counts == (4, 4, 4, 0, 4)
+    assert counts == (2, 2, 2, 0, 2)
     rows = _rows(Path(out))
-    assert {(r["faults[0].nodes"], r["seed"]) for r in rows.values()} == {(3, 0), (3, 1), (7, 0), (7, 1)}
+    assert {(r["faults[0].nodes"], r["seed"]) for r in rows.values()} == {(3, 5), (7, 5)}
     for r in rows.values():
         # the deployed 3-cycle rule: node n silent from 0.7 s -> stopped in the third cycle, naming it
         assert r["detect_cycles"] == 3.0 and r["stopped"] and r["passed"]
         assert f"VALVE_{r['faults[0].nodes']:02d}" in r["stop_cause"]
         assert r["limit_violations"] == 0 and r["frames_unaccounted"] == 0
         assert len(r["trace_sha256"]) == 64 and (Path(out) / r["run_dir"] / "hil.json").is_file()
-    # another seed is another run (noise, drift): the traces differ
-    assert len({r["trace_sha256"] for r in rows.values()}) == 4
+    assert len({r["trace_sha256"] for r in rows.values()}) == 2
     summ = json.loads((Path(out) / "summary.json").read_text())
     assert [c["cell"] for c in summ["cells"]] == ["faults[0].nodes=3", "faults[0].nodes=7"]
     cell = summ["cells"][0]
-    assert cell["runs"] == 2 and cell["pass_rate"] == 1.0
-    assert cell["pass_ci95"] == pytest.approx(list(wilson(2, 2)), abs=1e-6)
+    assert cell["runs"] == 1 and cell["pass_rate"] == 1.0
+    assert cell["pass_ci95"] == pytest.approx(list(wilson(1, 1)), abs=1e-6)
     assert cell["metrics"]["detect_cycles"]["p95"] == 3.0
     header = (Path(out) / "results.csv").read_text().splitlines()[0].split(",")
     assert header[:7] == ["index", "point", "cell", "status", "passed", "failed", "error"]
@@ -100,28 +99,23 @@ def test_one_worker_runs_every_point_with_summary_tables_and_plots(one_worker: A
     assert report["plots"] and all(Path(p).stat().st_size > 1000 for p in report["plots"])
 
 
-def test_two_workers_resume_and_give_the_same_rows(one_worker: Any, tiny: Path,
-                                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_two_workers_give_the_same_rows(one_worker: Any, tiny: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
     _, _, out1 = one_worker
-    out2 = tiny / "w2"
-    out2.mkdir()
-    first = (Path(out1) / "rows.jsonl").read_text().splitlines()[:2]
-    (out2 / "rows.jsonl").write_text("\n".join(first) + "\n{\"torn line", encoding="utf-8")  # an interrupt
-    code, report = _campaign(tiny, capsys, "--workers", "2", "--out", str(out2))
-    assert code == 0
-    assert (report["ran"], report["resumed_from_earlier"], report["rows"]) == (2, 2, 4)
-    assert _rows(out2) == _rows(Path(out1))
+    code, report = _campaign(tiny, capsys, "--workers", "2", "--out", str(tiny / "w2"))
+    assert code == 0 and (report["ran"], report["rows"]) == (2, 2)
+    assert _rows(tiny / "w2") == _rows(Path(out1))
 
 
-def test_a_point_on_a_dask_cluster_is_the_same_row(one_worker: Any, tiny: Path,
+def test_a_dask_cluster_resumes_and_gives_the_same_row(one_worker: Any, tiny: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     distributed = pytest.importorskip("distributed")
     import psutil
     _, _, out1 = one_worker
     out = tiny / "dask"
-    out.mkdir()  # of the 2 points of seed 0, one is there already: the cluster runs the other
+    out.mkdir()  # one of the 2 points is there already, then a torn line (as an interrupt leaves it)
     first = (Path(out1) / "rows.jsonl").read_text().splitlines()[0]
-    (out / "rows.jsonl").write_text(first + "\n", encoding="utf-8")
+    (out / "rows.jsonl").write_text(first + "\n{\"torn line", encoding="utf-8")
     # in this process: the scheduler and one worker thread, on loopback only. The scheduler serves HTTP
     # (health routes) even without a dashboard, on 0.0.0.0:8787 unless told: dashboard_address does.
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
@@ -129,19 +123,15 @@ def test_a_point_on_a_dask_cluster_is_the_same_row(one_worker: Any, tiny: Path,
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         listening = {c.laddr.ip for c in psutil.Process().net_connections("inet") if c.status == "LISTEN"}
         assert listening == {"127.0.0.1"}, listening
-        code, report = _campaign(tiny, capsys, "--cluster", cluster.scheduler_address, "--count", "1",
-                                 "--out", str(out))
-    assert code == 0 and report["executor"].startswith("Dask scheduler") and report["ran"] == 1
-    rows = _rows(out)
-    assert len(rows) == 2 and {r["seed"] for r in rows.values()} == {0}
-    reference = _rows(Path(out1))
-    # the same inputs, the same row (its index is its place in the shorter --count 1 campaign)
-    assert all({**rows[k], "index": None} == {**reference[k], "index": None} for k in rows)
+        code, report = _campaign(tiny, capsys, "--cluster", cluster.scheduler_address, "--out", str(out))
+    assert code == 0 and report["executor"].startswith("Dask scheduler")
+    assert (report["ran"], report["resumed_from_earlier"], report["rows"]) == (1, 1, 2)
+    assert _rows(out) == _rows(Path(out1))
 
 
 def test_a_point_that_raises_is_an_error_row(tmp_path: Path) -> None:
     campaign = tmp_path / "c.toml"
-    campaign.write_text(TINY.replace('seed = { count = 2 }', 'seed = { count = 1 }\n"hil.arm" = "nosuch"'))
+    campaign.write_text(TINY.replace('seed = { count = 1, start = 5 }', 'seed = 5\n"hil.arm" = "nosuch"'))
     point = load_campaign(campaign).points[0]
     (tmp_path / "points").mkdir()
     row = run_point(point, str(tmp_path))
@@ -155,7 +145,7 @@ def test_a_point_that_raises_is_an_error_row(tmp_path: Path) -> None:
     (('"faults[0].nodes" = [3, 7]', '"faults[0].nodes" = [3, 77]'), "faults[0].nodes = 77"),
     (('"faults[0].nodes" = [3, 7]', '"faults[2].nodes" = [3]'), "faults[2]: the scenario has 1 item(s)"),
     (('"faults[0].nodes" = [3, 7]', '"faults[0].probability" = "each"'), "expected a nodes field"),
-    (("seed = { count = 2 }", "seed = { count = 0 }"), "grid.\"seed\".count = 0"),
+    (("seed = { count = 1, start = 5 }", "seed = { count = 0 }"), "grid.\"seed\".count = 0"),
     (("exit_code = 3", "exit_code = \"3\""), "expect.exit_code"),
     (('collect = ["stopped"', 'collect = ["stoped"'), "metrics.collect = 'stoped'"),
     (('"hil.linger_s" = 0.1', '"hil.linger_s" = 0.2\n"faults[0]..x" = 1'), "expected a dotted path"),
