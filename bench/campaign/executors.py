@@ -104,6 +104,17 @@ class DaskExecutor:
         except ImportError:
             raise UmarmError(f"--cluster {address}: needs Dask distributed, the 'cluster' extra "
                              "(pip install 'umarm[cluster]')") from None
+        from distributed.comm.addressing import parse_address, parse_host_port
+        from distributed.comm.registry import get_backend
+
+        try:  # before the Client: one built on a bad address hangs 20 s in its __del__ and prints a traceback
+            scheme, loc = parse_address(address)
+            get_backend(scheme)  # ValueError naming the known schemes
+            if scheme in ("tcp", "tls", "ws", "wss", "ucx"):
+                parse_host_port(loc)
+        except (ValueError, TypeError) as exc:
+            raise UmarmError(f"--cluster {address}: {exc}; expected a Dask scheduler address like "
+                             "tcp://host:8786") from None
         try:
             self.client = Client(address, timeout=timeout_s, set_as_default=False)
         except (OSError, TimeoutError, ValueError, TypeError) as exc:

@@ -166,3 +166,10 @@ def test_wilson_interval() -> None:
     assert lo == 0.0 and hi == pytest.approx(0.0713, abs=1e-4)
     lo, hi = wilson(25, 50)
     assert (lo, hi) == pytest.approx((0.3664, 0.6336), abs=1e-4)
+
+
+def test_a_bad_cluster_address_is_one_line(tiny: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("distributed")
+    assert main(["campaign", str(tiny / "tiny.toml"), "--cluster", "nonsense", "--out", str(tiny / "c")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cluster nonsense: missing port number" in err[0], err
