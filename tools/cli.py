@@ -41,6 +41,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                    "check nodes, tubes and sensors one muscle at a time before the first closed loop"),
     "pose-bridge": ("tools.cmd_pose_bridge",
                     "motion-capture link poses -> joint angles -> the host's pose datagrams"),
+    "campaign": ("tools.cmd_campaign",
+                 "a matrix of HIL scenario points x seeds in parallel (local workers or a Dask cluster)"),
 }
 
 

@@ -40,6 +40,7 @@ SINKS = [
     ("tools.cmd_reconfig", "isotropy_study"), ("tools.cmd_replay", "run_replay"),
     ("tools.cmd_step_response", "step_response"), ("experiments.compliance_validation", "run_validation"),
     ("host.perf", "measure"), ("host.lockstep", "run_quasi_static"), ("tools.cmd_bus_report", "analyse"),
+    ("bench.campaign.runner", "run_campaign"), ("experiments.ic_tradeoff", "run_tradeoff"),
 ]
 # Modules that import a stubbed name themselves (``from bench.runner import EmulatedArm``) are stubbed
 # first, so they bind the real one and the stub never outlives this module's tests.
