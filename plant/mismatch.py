@@ -197,11 +197,22 @@ def parse_mismatch(table: Mapping[str, Any], source: str, default_seed: int = 0,
 
 
 def parse_mismatch_option(text: str) -> PlantMismatch:
-    """``--mismatch PRESET[:SEED]`` (e.g. ``realistic:3``); ConfigError naming the option otherwise."""
-    name, _, seed_text = text.partition(":")
+    """``--mismatch PRESET[:SEED][,NAME=VALUE...]`` (e.g. ``realistic:3`` or ``realistic:1,hysteresis=0``):
+    a preset, its seed and any tolerance overridden; ConfigError naming the option otherwise."""
+    head, *pairs = text.split(",")
+    name, _, seed_text = head.partition(":")
     if name not in PRESETS:
-        raise ConfigError(f"--mismatch {text!r}: expected PRESET[:SEED] with PRESET one of "
+        raise ConfigError(f"--mismatch {text!r}: expected PRESET[:SEED][,NAME=VALUE...] with PRESET one of "
                           f"{', '.join(PRESETS)}")
     if seed_text and not seed_text.isdigit():
         raise ConfigError(f"--mismatch {text!r}: the seed after ':' must be an integer >= 0")
-    return PlantMismatch(PRESETS[name], int(seed_text or 0), name)
+    table: dict[str, Any] = {"preset": name, "seed": int(seed_text or 0)}
+    for pair in pairs:
+        key, eq, value = pair.partition("=")
+        try:
+            table[key.strip()] = float(value)
+        except ValueError:
+            eq = ""
+        if not eq:
+            raise ConfigError(f"--mismatch {text!r}: {pair!r} is not NAME=NUMBER (e.g. hysteresis=0)")
+    return parse_mismatch(table, "--mismatch", where="mismatch")

@@ -61,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "feedforward), paper (Algorithm 1 as printed: from the measured state, no "
                              "feedforward, actuator-only K_q); default umarm. With two, runs are named "
                              "MODE-METHOD")
-    parser.add_argument("--mismatch", metavar="PRESET[:SEED]",
+    parser.add_argument("--mismatch", metavar="PRESET[:SEED][,NAME=VALUE...]",
                         help="emulate an arm built to tolerance (plant.mismatch presets: nominal, "
                              "realistic); the host keeps the nominal model. Default: the plant is the model")
     parser.add_argument("--out", help="run folder (default runs/figure8-<UTC time>)")

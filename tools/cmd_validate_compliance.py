@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--displacement-mm", type=positive_float, default=None,
                         help="largest model displacement of a case's force set (default 3 mm with ideal "
                              "sources, 10 mm with regulators)")
-    parser.add_argument("--mismatch", metavar="PRESET[:SEED]",
+    parser.add_argument("--mismatch", metavar="PRESET[:SEED][,NAME=VALUE...]",
                         help="validate on an arm built to tolerance (plant.mismatch presets: nominal, "
                              "realistic): the model stays nominal, as the real arm's would")
     parser.add_argument("--json", action="store_true", help="print the full result as JSON")

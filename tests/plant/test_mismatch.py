@@ -136,6 +136,13 @@ def test_the_mismatch_option_reads_preset_and_seed() -> None:
         parse_mismatch_option("exact")
     with pytest.raises(ConfigError, match="seed after ':'"):
         parse_mismatch_option("realistic:x")
+    m = parse_mismatch_option("realistic:1,hysteresis=0,valve_flow=0.3")
+    assert (m.seed, m.tolerances.hysteresis, m.tolerances.valve_flow) == (1, 0.0, 0.3)
+    assert m.tolerances.fiber_length == PRESETS["realistic"].fiber_length
+    with pytest.raises(ConfigError, match="'hysteresis' is not NAME=NUMBER"):
+        parse_mismatch_option("realistic,hysteresis")
+    with pytest.raises(ConfigError, match=r"mismatch.hysteresis = 0.9: expected a number in \[0, 0.2\]"):
+        parse_mismatch_option("realistic,hysteresis=0.9")
 
 
 def test_a_scenario_builds_the_emulated_arm_to_tolerance_and_reports_it() -> None:
