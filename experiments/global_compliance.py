@@ -64,10 +64,15 @@ def _worker(conn: Connection, arm_source: str, cfg: SolverConfig, gravity: bool)
         t0 = time.perf_counter()
         try:
             u, generations = de_leading_pressures(arm, q, C_d, lo, hi, cfg, seed, weights=w, gravity=gravity)
+            reply: tuple = ("solution", (u, time.perf_counter() - t0, generations))
         except Exception as exc:
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            reply = ("error", f"{type(exc).__name__}: {exc}")
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, EOFError):  # the host stopped while this solve ran: nobody to answer
             return
-        conn.send(("solution", (u, time.perf_counter() - t0, generations)))
+        if reply[0] == "error":
+            return
         seed += 1
 
 
