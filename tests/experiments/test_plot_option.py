@@ -18,6 +18,7 @@ from tools.plotting import DPI, plot_folder
 PLOTTING = {
     "figure8": ([], "tools.cmd_figure8", "run_figure8", "figure8.png"),
     "ic-benchmark": (["--transitions", "1"], "tools.cmd_ic_benchmark", "run_benchmark", "ic_benchmark.png"),
+    "ic-tradeoff": (["--transitions", "1"], "experiments.ic_tradeoff", "run_tradeoff", "ic_tradeoff.png"),
     "reconfig": ([], "tools.cmd_reconfig", "isotropy_study", "reconfig.png"),
     "replay": (["some_run"], "tools.cmd_replay", "run_replay", "replay.png"),
     "validate-compliance": (["--source", "ideal"], "experiments.compliance_validation", "run_validation",
