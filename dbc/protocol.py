@@ -251,9 +251,22 @@ class Protocol:
         self.control_rate_hz = (
             float(attrs["UmarmControlRateHz"].value) if "UmarmControlRateHz" in attrs else 150.0
         )
+        # E2E state machine limit shared by every receiver of node frames (tools/gen_dbc.py says why it
+        # is the protocol's): CRC failures per node before that node counts as faulted.
+        self.e2e_max_crc_errors_per_node = self._network_int(attrs, "E2EMaxCrcErrorsPerNode")
         # The stateless receive checks, built once and shared by every Receiver of this protocol.
         self.frame_checker = FrameChecker(self)
         self._layouts: dict[str, CrcLayout] = {}
+
+    def _network_int(self, attrs: Mapping[str, Any], name: str) -> int:
+        """A required network-level INT attribute: its BA_ value, else its BA_DEF_DEF_ default."""
+        if name in attrs:
+            return int(attrs[name].value)
+        definition = self.db.dbc.attribute_definitions.get(name) if self.db.dbc is not None else None
+        if definition is None or definition.default_value is None:
+            raise ConfigError(f"{self.path}: no network attribute {name!r} (BA_DEF_ / BA_DEF_DEF_), "
+                              f"expected the DBC written by tools/gen_dbc.py")
+        return int(definition.default_value)
 
     @property
     def messages(self) -> list[cantools.database.can.Message]:

@@ -108,7 +108,8 @@ class HostApp:
         self.on_cycle = on_cycle
         self.install_signals = install_signals
         self.folder = run_folder
-        self.sup = NodeSupervisor(cfg.supervision, period_s=1.0 / rate_hz)
+        self.sup = NodeSupervisor(cfg.supervision, period_s=1.0 / rate_hz,
+                                  max_crc_errors=proto.e2e_max_crc_errors_per_node)
         self.trace = CanTrace(run_folder.can_trace(cfg.logging.trace_format)) if run_folder else None
         self.io = TxRx(bus, proto, self.sup, trace=self.trace, listen_only=listen_only, clock=self.now)
         self.pose = pose

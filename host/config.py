@@ -58,7 +58,10 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
     top.reject_unknown(["controller", "supervision", "residuals", "pose", "timing", "logging"])
     ctl = parse_controller(top.sub("controller"))
     s = top.sub("supervision")
-    s.reject_unknown(["nodes", "lost_after_cycles", "policy", "max_e2e_errors", "startup_timeout_s",
+    if s.has("max_e2e_errors"):  # was a host setting; the protocol's now, so every receiver uses one number
+        raise s.fail("max_e2e_errors", s.table["max_e2e_errors"],
+                     "no such field: the limit is the DBC's E2EMaxCrcErrorsPerNode attribute (dbc/umarm.dbc)")
+    s.reject_unknown(["nodes", "lost_after_cycles", "policy", "startup_timeout_s",
                       "node_vent_s", "stop_ramp_s", "bus_fault_fraction", "tx_fail_after_cycles",
                       "stop_on_flags"])
     d = SupervisionConfig()
@@ -81,7 +84,6 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
         nodes=nodes,
         lost_after_cycles=s.integer("lost_after_cycles", d.lost_after_cycles, lo=1, hi=1000),
         policy=s.string("policy", d.policy, choices=POLICIES),
-        max_e2e_errors=s.integer("max_e2e_errors", d.max_e2e_errors, lo=1),
         startup_timeout_s=s.number("startup_timeout_s", d.startup_timeout_s, lo=0.0, lo_open=True),
         node_vent_s=s.number("node_vent_s", d.node_vent_s, lo=0.0, hi=10.0),
         stop_ramp_s=s.number("stop_ramp_s", d.stop_ramp_s, lo=0.0, hi=10.0),

@@ -24,7 +24,6 @@ class SupervisionConfig:
     nodes: tuple[int, ...] = tuple(range(1, N_NODES + 1))  # node numbers (1..24) that must be present
     lost_after_cycles: int = 3
     policy: str = "go-safe"  # on a lost or faulted node
-    max_e2e_errors: int = 10  # per node, cumulative, before it counts as faulted
     startup_timeout_s: float = 5.0
     # A lost node's muscle is assumed to hold its last command for this long (its own watchdog's vent
     # time, node_emulator/node_params.toml watchdog.safe_after_s); its antagonist is held as long.
@@ -67,9 +66,18 @@ class Verdict:
 class NodeSupervisor:
     """Per-node counters as arrays indexed by node number - 1 (= muscle index)."""
 
-    def __init__(self, config: SupervisionConfig, period_s: float = 1.0 / 150.0) -> None:
+    def __init__(self, config: SupervisionConfig, period_s: float = 1.0 / 150.0,
+                 max_crc_errors: int | None = None) -> None:
+        """``max_crc_errors``: CRC failures from one node, cumulative, at which it counts as faulted: the
+        DBC's ``E2EMaxCrcErrorsPerNode`` (None: from the packaged DBC), a protocol limit, not a host
+        setting, so every receiver judges a node's frames by the same number."""
         self.cfg = config
         self.period_s = period_s
+        if max_crc_errors is None:
+            from dbc.protocol import load_protocol
+
+            max_crc_errors = load_protocol().e2e_max_crc_errors_per_node
+        self.max_crc_errors = int(max_crc_errors)
         n = N_NODES
         self.required = np.zeros(n, bool)
         self.required[np.asarray(config.nodes, int) - 1] = True
@@ -168,7 +176,7 @@ class NodeSupervisor:
             self.e2e_errors[k] += 1
         else:
             self.counter_errors[k] += 1
-        if self.e2e_errors[k] + self.counter_errors[k] in (1, self.cfg.max_e2e_errors):
+        if self.e2e_errors[k] + self.counter_errors[k] in (1, self.max_crc_errors):
             self._event(
                 nn, "e2e", f"{kind} error (crc {self.e2e_errors[k]}, counter {self.counter_errors[k]})"
             )
@@ -214,7 +222,7 @@ class NodeSupervisor:
             self.lost
             | (self.state == NodeState.FAULT)
             | (self.state == NodeState.SAFE)
-            | (self.e2e_errors >= self.cfg.max_e2e_errors)
+            | (self.e2e_errors >= self.max_crc_errors)
             | ((self.fault_flags & self._stop_flags) != 0)
         )
         if self.bus_fault():

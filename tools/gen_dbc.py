@@ -30,6 +30,11 @@ BITRATE = 1_000_000
 # (15) is refused.
 CYCLIC_MAX_DELTA = 3
 EVENT_MAX_DELTA = 14
+# E2E state machine (AUTOSAR E2E-SM style), the part every receiver applies the same way: CRC failures
+# counted per sending node, cumulative over a run (the window is the run), after which the receiver
+# treats that node as faulted (the host: the node counts as bad for the supervision policy). A protocol
+# property, not one side's setting: it is what the sender's CRC protection is judged against.
+E2E_MAX_CRC_ERRORS_PER_NODE = 10
 
 VALVES = [f"VALVE_{nn:02d}" for nn in range(1, N_NODES + 1)]
 
@@ -215,6 +220,7 @@ def render() -> str:
         'BA_DEF_ BO_  "GenMsgDelayTime" INT 0 65535;',
         'BA_DEF_ BO_  "UmarmControlCycle" INT 0 1;',
         'BA_DEF_ BO_  "E2EMaxDeltaCounter" INT 1 14;',
+        'BA_DEF_  "E2EMaxCrcErrorsPerNode" INT 1 65535;',
         'BA_DEF_DEF_  "BusType" "CAN";',
         f'BA_DEF_DEF_  "Baudrate" {BITRATE};',
         f'BA_DEF_DEF_  "UmarmControlRateHz" {_num(CONTROL_RATE_HZ)};',
@@ -224,9 +230,11 @@ def render() -> str:
         'BA_DEF_DEF_  "GenMsgDelayTime" 0;',
         'BA_DEF_DEF_  "UmarmControlCycle" 0;',
         'BA_DEF_DEF_  "E2EMaxDeltaCounter" 1;',
+        f'BA_DEF_DEF_  "E2EMaxCrcErrorsPerNode" {E2E_MAX_CRC_ERRORS_PER_NODE};',
         'BA_ "BusType" "CAN";',
         f'BA_ "Baudrate" {BITRATE};',
         f'BA_ "UmarmControlRateHz" {_num(CONTROL_RATE_HZ)};',
+        f'BA_ "E2EMaxCrcErrorsPerNode" {E2E_MAX_CRC_ERRORS_PER_NODE};',
     ]
     for nn, v in enumerate(VALVES, start=1):
         lines.append(f'BA_ "UmarmNodeNumber" BU_ {v} {nn};')

@@ -256,7 +256,7 @@ def _run(proto, rng, txrx, sup, sup_cfg, nodes_bus, clock, fuzz_per_cycle, n_sil
                 assert sup.lost[i], f"VALVE_{i + 1:02d} silent for {cycle - last_status[i]} cycles, not lost"
         lost_seen |= bool(sup.lost.any())
         bad = sup.lost | (sup.state == NodeState.SAFE) | (sup.state == NodeState.FAULT) | (
-            sup.e2e_errors >= sup_cfg.max_e2e_errors)
+            sup.e2e_errors >= sup.max_crc_errors)
         if bad.any():
             assert verdict.safe_stop, f"cycle {cycle}: nodes {np.flatnonzero(bad) + 1} bad, no stop"
     # the whole session accounted for

@@ -88,7 +88,7 @@ def host_config_doc() -> dict[str, Any]:
         },
         "supervision": {"nodes": [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21,
                                   22, 23, 24],
-                        "lost_after_cycles": 3, "policy": "go-safe", "max_e2e_errors": 10,
+                        "lost_after_cycles": 3, "policy": "go-safe",
                         "startup_timeout_s": 5.0, "node_vent_s": 0.5, "stop_ramp_s": 0.3,
                         "bus_fault_fraction": 0.5},
         "residuals": {"enabled": True, "policy": "stop", "filter_s": 0.03, "allowance_kpa": 20.0,
