@@ -525,12 +525,12 @@ class HostApp:
             io.take_send_errors()
             if stop.reason is not None:
                 await io.estop_spaced(stop.reason)
-                self.log_event(self._sent_or_refused(f"HOST_ESTOP sent, reason {stop.reason.name}"))
+                self.log_event(self._sent_or_refused("HOST_ESTOP", f", reason {stop.reason.name}"))
             safe_cycle = self.sched.next_cycle  # sent at once, ahead of that slot of the grid
             io.send_cycle(safe, safe_cycle, self._host_us())
             await io.nmt_spaced(NmtCommand.ENTER_SAFE, 0)
             self.log_event(self._sent_or_refused(
-                f"NMT ENTER_SAFE sent to all nodes; safe targets {self.cfg.controller.safe_kpa:g} kPa"))
+                "NMT ENTER_SAFE", f" to all nodes; safe targets {self.cfg.controller.safe_kpa:g} kPa"))
             # Let the nodes answer for a few more cycles so the trace shows them entering SAFE.
             t_end = self.now() + SAFE_ANSWER_S
             while self.now() < t_end:
@@ -563,13 +563,14 @@ class HostApp:
                            "ENTER_SAFE -- the stop frames may not have reached them; their watchdogs vent "
                            "them 0.5 s after their last valid target")
 
-    def _sent_or_refused(self, sent: str) -> str:
-        """The log line of a stop frame: as sent, or -- the bus refused it -- that it may not have arrived
-        and the nodes' watchdogs are what vents them."""
+    def _sent_or_refused(self, frame: str, detail: str) -> str:
+        """The log line of stop frame ``frame`` (``"HOST_ESTOP"``, ``"NMT ENTER_SAFE"``): ``frame + " sent"
+        + detail``, or -- the bus refused it -- that it may not have arrived and the nodes' watchdogs are
+        what vents them (``frame`` then goes to summary.json ``can.stop_frames_refused``)."""
         if not self.io.take_send_errors():
-            return sent
-        self.stop_frames_refused.append(sent.split(" sent", 1)[0])
-        return (f"{sent.split(' sent', 1)[0]} NOT sent: the bus refused it ({self.io.last_send_error}); "
+            return f"{frame} sent{detail}"
+        self.stop_frames_refused.append(frame)
+        return (f"{frame} NOT sent: the bus refused it ({self.io.last_send_error}); "
                 "it may not have reached the nodes, their watchdogs vent them")
 
     async def _balanced_stop(self) -> None:
