@@ -7,7 +7,7 @@ random with probability ``--loss`` and is delayed by up to ``--jitter-ms``. Ever
 process's resident memory is read (/proc/self/statm). At the end one JSON object (also ``soak.json`` in
 the run folder): RSS start / end / peak and its slope per minute after the first minute (goal: flat within
 5 %), frames unaccounted (goal 0), true chamber pressure samples above a muscle's limit (goal 0),
-deadline misses (goal 0 in virtual time), how the run ended and the wall time.
+deadline misses (goal 0 in virtual time), how the run ended, the recording's size and the wall time.
 
 The host runs with ``policy = "hold-others"``: at 1 % independent loss a node misses 3 status frames in
 a row about once per 4-5 simulated minutes across the 24 nodes (1e-6 per node and cycle; the 5-minute
@@ -122,6 +122,7 @@ def run(minutes: float, loss: float, jitter_ms: float, seed: int, out: Path | No
         "tip_rmse_mm": s["metrics"]["tip_rmse_mm"],
         "node_losses": s["node_faults"]["lost_total"],  # times a node was lost (its pair held, rejoined)
         **memory_figures(samples), "rss_after_run_mb": round(after, 1),
+        "rrd_mb": round(folder.recording.stat().st_size / 1e6, 1) if folder.recording.exists() else None,
         "wall_time_s": round(time.monotonic() - t0, 1), "run_dir": str(folder.root),
     }
     write_summary(folder.root / "soak.json", out_fig)

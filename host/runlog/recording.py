@@ -4,6 +4,15 @@ tip target and path, pressures and timing.
 Logged every ``every`` cycles (default 5, 30 Hz at 150 Hz): a rerun log call costs tens of microseconds
 and the recording is for people, who do not need every cycle (the CSV state log has them all).
 rerun is imported lazily so ``umarm --help`` and the tests that do not record stay fast.
+
+Chunking: rerun's batcher turns the rows logged between two flushes into one chunk per entity, and its
+default flush is every 200 ms of wall time. The file sink keeps an index entry for every chunk it wrote
+(the ``.rrd`` footer's manifest, written at ``disconnect``), so with the default a long run's memory grew
+with its wall time: a virtual-time soak logs a few rows per entity per flush and grew 7.8 MB per
+simulated minute (benchmarks/soak.py, docs/hil.md), released only when the recording closed. Flushing
+by row count instead (``ROWS_PER_CHUNK`` samples per entity, 10 s of a 150 Hz run at ``every`` = 5)
+makes the number of chunks a function of the run's length alone, the same in real and virtual time,
+and a few hundred times smaller; the logged rows, entities and timelines are unchanged.
 """
 
 from __future__ import annotations
@@ -16,15 +25,23 @@ from host.controller.core import StepOutput
 from host.geometry import compliance_ellipsoid
 
 ELLIPSOID_SCALE_M_PER_M_PER_N = 0.5  # 0.1 m/N compliance drawn as a 5 cm semi-axis
+ROWS_PER_CHUNK = 300  # samples per entity and chunk (see the module docstring)
+# A backstop only: a run logging slower than ROWS_PER_CHUNK per minute still reaches the file within one.
+FLUSH_TICK_S = 60.0
+FLUSH_BYTES = 8 << 20  # above one chunk of the largest entity (300 skeletons: ~30 kB), a guard only
 
 
 class Recording:
     def __init__(self, path: Path, every: int = 5) -> None:
+        from datetime import timedelta
+
         import rerun as rr
 
         self.rr = rr
         self.every = max(1, int(every))
-        self.rec = rr.RecordingStream("umarm_host")
+        batcher = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=FLUSH_TICK_S),
+                                        flush_num_bytes=FLUSH_BYTES, flush_num_rows=ROWS_PER_CHUNK)
+        self.rec = rr.RecordingStream("umarm_host", batcher_config=batcher)
         self.rec.save(str(path))
         self.path = path
         self._closed = False

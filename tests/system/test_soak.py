@@ -16,6 +16,22 @@ def test_a_short_soak_keeps_every_frame_and_every_limit(tmp_path) -> None:
     assert fig["samples"] >= 1 and fig["rss_peak_mb"] >= fig["rss_start_mb"] > 0
     assert fig["rss_after_run_mb"] > 0
     assert json.loads((tmp_path / "soak" / "soak.json").read_text())["cycles"] == fig["cycles"]
+    # The recording is chunked by row count, not wall time (host/runlog/recording.py): with rerun's 200 ms
+    # default the file sink's per-chunk index grew 7.8 MB per simulated minute. 90-odd samples per entity
+    # are one chunk each (the first at ROWS_PER_CHUNK), every sample still there.
+    import rerun as rr
+
+    chunks: dict[str, int] = {}
+    rows: dict[str, int] = {}
+    for chunk in rr.chunk.RrdReader(fig["run_dir"] + "/run.rrd").stream():
+        name = str(chunk.entity_path)
+        chunks[name] = chunks.get(name, 0) + 1
+        rows[name] = rows.get(name, 0) + chunk.num_rows
+    per_cycle = ["/arm/reference", "/arm/tip_target", "/pressure/measured_kpa", "/timing/lateness_us",
+                 "/energy/system_j"]
+    assert {rows[e] for e in per_cycle} == {rows["/arm/reference"]}
+    assert fig["cycles"] // 5 - 2 <= rows["/arm/reference"] <= fig["cycles"] // 5 + 2
+    assert max(chunks[e] for e in per_cycle) == 1, chunks
 
 
 def test_memory_figures_fit_the_slope_after_the_first_minute() -> None:
