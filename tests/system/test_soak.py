@@ -16,9 +16,10 @@ def test_a_short_soak_keeps_every_frame_and_every_limit(tmp_path) -> None:
     assert fig["samples"] >= 1 and fig["rss_peak_mb"] >= fig["rss_start_mb"] > 0
     assert fig["rss_after_run_mb"] > 0
     assert json.loads((tmp_path / "soak" / "soak.json").read_text())["cycles"] == fig["cycles"]
-    # The recording is chunked by row count, not wall time (host/runlog/recording.py): with rerun's 200 ms
-    # default the file sink's per-chunk index grew 7.8 MB per simulated minute. 90-odd samples per entity
-    # are one chunk each (the first at ROWS_PER_CHUNK), every sample still there.
+    # The recording goes out as columns, ROWS_PER_CHUNK samples per chunk (host/runlog/recording.py): one
+    # log call per entity and sample grew the host's memory for as long as the recording was open (7.8 MB
+    # per simulated minute in the soak). 90-odd samples per entity are one chunk each (a log call per
+    # sample made 26..90 here), every sample still there.
     import rerun as rr
 
     chunks: dict[str, int] = {}
