@@ -51,7 +51,7 @@ def test_bench_process_against_a_host_process(private_net: PrivateNetwork, tmp_p
     report = json.loads((out / "bench_report.json").read_text(encoding="utf-8"))
     record_property("bench_report", json.dumps(report["wire"]))
     print(json.dumps({"wire_load": report["wire"]["load"], "frames": report["bus"],
-                      "status24": report["wire"]["latency"]["NODE_STATUS_24"], "host": got["rejected"]}))
+                      "status24": report["wire"]["latency"].get("NODE_STATUS_24"), "host": got["rejected"]}))
     assert (out / "bench_trace.asc").stat().st_size > 0
     lost = report["faults"]["counts"]["faults[0] frame_loss"]["lost NODE_STATUS_05"]
     # Everything below needs both processes to keep up: the nodes' watchdogs want targets every 50 ms,
