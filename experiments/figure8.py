@@ -187,7 +187,7 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
     fig["exit_code"] = res.exit_code
     fig["clock"] = clock
     fig["controller_mode"] = mode
-    fig["plant"] = "nominal" if scenario is None or mismatch is None else mismatch.describe()
+    fig["plant"] = "nominal" if scenario is None or scenario.plant is None else scenario.plant.describe()
     fig["residual_monitor"] = cfg.residuals.enabled
     fig["supervision_lost_after_cycles"] = cfg.supervision.lost_after_cycles
     fig["run_dir"] = str(res.run_dir)

@@ -85,21 +85,32 @@ def run_benchmark(arm: ArmModel, transitions: int, seed: int, cfg: SolverConfig 
     (the paper does not state its spread; the compliance error floor grows with it, see
     docs/experiments.md)."""
     cfg = cfg or SolverConfig()
-    rng = np.random.default_rng(seed)
     out: list[TransitionResult] = []
-    for k in range(transitions):
-        tgt_state = sample_equilibrium(arm, rng, cfg.ic.margin, posture_spread)
-        start = sample_equilibrium(arm, rng, cfg.ic.margin, posture_spread)
-        st = arm.evaluate(tgt_state.q, tgt_state.p, gravity=True)
-        target = Target(x=st.tip, C=st.C_x)
-        start_err = _start_error(arm, start.q, start.p, target)
-        it = iterative_solve(arm, start.q, arm.leading(start.p), target, cfg)
-        gl = global_solve(arm, start.q, target, cfg, seed=seed * 100_003 + k)
+    for k, (start_q, start_p, target) in enumerate(draw_transitions(arm, transitions, seed, cfg,
+                                                                    posture_spread)):
+        start_err = _start_error(arm, start_q, start_p, target)
+        it = iterative_solve(arm, start_q, arm.leading(start_p), target, cfg)
+        gl = global_solve(arm, start_q, target, cfg, seed=seed * 100_003 + k)
         out.append(TransitionResult(target, start_err, it, score(arm, it, target), gl,
                                     score(arm, gl, target)))
         if progress is not None:
             progress(k + 1, transitions)
     return BenchmarkResult(arm.morph.name, seed, cfg, posture_spread, out)
+
+
+def draw_transitions(arm: ArmModel, n: int, seed: int, cfg: SolverConfig,
+                     posture_spread: float) -> list[tuple[np.ndarray, np.ndarray, Target]]:
+    """(start q, start p, target) of each transition, from one seeded generator: the target state (its
+    posture fixes x* and C_x* and is then discarded), then the start. Every study of these solvers draws
+    here, so the same seed means the same transitions."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        tgt = sample_equilibrium(arm, rng, cfg.ic.margin, posture_spread)
+        start = sample_equilibrium(arm, rng, cfg.ic.margin, posture_spread)
+        st = arm.evaluate(tgt.q, tgt.p, gravity=True)
+        out.append((start.q, start.p, Target(x=st.tip, C=st.C_x)))
+    return out
 
 
 def _start_error(arm: ArmModel, q: np.ndarray, p: np.ndarray, target: Target) -> float:

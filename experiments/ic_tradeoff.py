@@ -15,9 +15,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from experiments.ic_benchmark import run_benchmark
-from experiments.ic_solvers import SolverConfig, Target, global_solve, iterative_solve, score
-from experiments.sampling import sample_equilibrium
+from experiments.ic_benchmark import draw_transitions, run_benchmark
+from experiments.ic_solvers import SolverConfig, global_solve, iterative_solve, score
 from host.model import ArmModel
 
 SPREADS = (0.1, 0.2, 0.3, 0.4, 0.5)
@@ -58,19 +57,6 @@ class Tradeoff:
                 "paper": PAPER}
 
 
-def _targets(arm: ArmModel, n: int, seed: int, cfg: SolverConfig,
-             spread: float) -> list[tuple[np.ndarray, np.ndarray, Target]]:
-    """(start q, start p, target) per transition, drawn as ``run_benchmark`` draws them."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        tgt = sample_equilibrium(arm, rng, cfg.ic.margin, spread)
-        start = sample_equilibrium(arm, rng, cfg.ic.margin, spread)
-        st = arm.evaluate(tgt.q, tgt.p, gravity=True)
-        out.append((start.q, start.p, Target(x=st.tip, C=st.C_x)))
-    return out
-
-
 def _mean_point(setting: float, scores: list[float], times: list[float]) -> CurvePoint:
     return CurvePoint(setting, float(np.mean(scores)), 1e3 * float(np.mean(times)))
 
@@ -82,7 +68,7 @@ def run_tradeoff(arm: ArmModel, transitions: int = 30, seed: int = 0, cfg: Solve
     cfg = cfg or SolverConfig()
     # one untimed solve each first: the compiled kernels load (or compile) on first use, which would
     # otherwise land in the first point's mean
-    q, p, target = _targets(arm, 1, seed, cfg, front_spread)[0]
+    q, p, target = draw_transitions(arm, 1, seed, cfg, front_spread)[0]
     iterative_solve(arm, q, arm.leading(p), target, cfg)
     global_solve(arm, q, target, replace(cfg, de_maxiter=2), seed=seed)
     spread_curves: dict[str, list[CurvePoint]] = {"iterative": [], "global": []}
@@ -93,7 +79,7 @@ def run_tradeoff(arm: ArmModel, transitions: int = 30, seed: int = 0, cfg: Solve
             spread_curves[name].append(CurvePoint(s, m["compliance_error_mean"], m["solve_time_ms"]))  # type: ignore[index]
         if progress is not None:
             progress(f"posture spread {s:g} done")
-    problems = _targets(arm, transitions, seed, cfg, front_spread)
+    problems = draw_transitions(arm, transitions, seed, cfg, front_spread)
     fronts: dict[str, list[CurvePoint]] = {"iterative": [], "global": []}
     for tol in tolerances:
         c = replace(cfg, tol_c=tol, tol_e=tol)
