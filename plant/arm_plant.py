@@ -94,8 +94,7 @@ class ArmPlant:
             self.data.qpos[:] = self._check(q, N_AXES, "q")
         mujoco.mj_forward(self.model, self.data)
         self._refresh_geometry()
-        if self.muscles.friction is not None:
-            self.muscles.friction.rest(self._L)
+        self.muscles.rest(self._L)
         p = self._target_pa if gauge_pa is None else gauge_pa
         self.chambers.hold(p, self._V)
         self._apply_tip_force()
@@ -196,8 +195,7 @@ class ArmPlant:
             self._diverged("MuJoCo reported a non-finite or huge joint acceleration (state reset)"
                            if self.data.warning[_BADQACC].number != bad_qacc else "non-finite joint state")
         self._refresh_geometry()
-        if self.muscles.friction is not None:
-            self.muscles.friction.travel(self._L)
+        self.muscles.moved(self._L)
         v1 = self._V
         if self.source == IDEAL:
             self.chambers.hold(self._target_pa, v1)

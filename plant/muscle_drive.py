@@ -86,6 +86,16 @@ class MuscleDrive:
         self.friction = None if built is None or not built.hysteresis_fraction.any() else BraidFriction(
             built.hysteresis_fraction, HYSTERESIS_LENGTH_M)
 
+    def rest(self, L: np.ndarray) -> None:
+        """The arm was put at rest with the muscles at lengths ``L`` (6, 4) (no braid friction built up)."""
+        if self.friction is not None:
+            self.friction.rest(L)
+
+    def moved(self, L: np.ndarray) -> None:
+        """One step took the muscles to lengths ``L`` (6, 4): the braid friction follows the travel."""
+        if self.friction is not None:
+            self.friction.travel(L)
+
     def lengths(self, q: np.ndarray) -> np.ndarray:
         """Muscle lengths (24,) in the global muscle order 4 j + 2 a + s."""
         return self.routing.lengths(q).reshape(N_MUSCLES)
