@@ -446,12 +446,14 @@ def test_a_bus_refusing_the_host_stops_it_in_three_cycles(cases: CaseRunner, nam
 def test_a_leak_is_made_up_or_flagged_and_stopped(cases: CaseRunner) -> None:
     """A leak smaller than the valve is made up by the node's regulator (the posture holds); one larger
     than the valve leaves the chamber short of its target: the residual monitor stops the arm on that
-    pair before the node's own SUPPLY_LOW (0.5 s) comes up."""
+    pair before the node's own SUPPLY_LOW (0.5 s) comes up, naming the leaking node's air path (its
+    reading sank under its target and stayed), not a low-reading sensor."""
     small, large = cases("leak_small"), cases("leak_large")
     assert small.figures["tip_rmse_mm"] < 10.0 and small.summary["node_faults"]["degraded"] == []
     assert {"fault": "faults[0] leak", "event": "start"}.items() <= large.bench["faults"]["events"][0].items()
     assert large.figures["max_chamber_kpa"][9] < 200.0  # a leak only lowers the pressure
-    assert [f["pair"] for f in large.summary["residuals"]["faults"]] == [4]
+    assert [(f["pair"], f["suspect"], f["kind"]) for f in large.summary["residuals"]["faults"]] == [
+        (4, 10, "air path")]
     assert "SUPPLY_LOW" not in large.summary["nodes"][9]["faults"]
 
 

@@ -23,9 +23,9 @@ Robustness during motion: the residual ignores the arm's inertia and damping. No
 steps, figure-8 with compliance profile switches) stay within 10.4 kPa filtered; the monitor low-passes
 d_r (``filter_s``) and runs a two-sided CUSUM with an allowance above that (``allowance_kpa``) and a
 decision level in kPa*s (``decision_kpa_s``), so a large residual is found in a few cycles and a brief
-excursion never adds up. A stuck valve or a leak with truthful sensors leaves the balance intact (the
-measured pressures are the true ones): this monitor does not see them, the node's own valve check and
-the pressure limits do (docs/hil.md).
+excursion never adds up. A stuck valve or a leak with truthful sensors leaves a static balance intact
+(the measured pressures are the true ones); one that moves the arm is found, and told from a sensor
+bias by its node's reading sinking away from its target and staying ("air path", docs/hil.md).
 
 Pure maths, no I/O, no clock: the caller hands in the cycle's time (the event loop's, host.app).
 """
@@ -69,7 +69,7 @@ class ResidualFault:
     pair: int  # r: axis q[r], muscles 2r (leading) and 2r+1 (trailing)
     residual_kpa: float  # filtered d_r when decided
     onset_cycles: int  # cycles from the CUSUM leaving zero to the decision
-    kind: str  # "sensor bias" | "sensor drift"
+    kind: str  # "sensor bias" | "sensor drift" | "air path" (a chamber that cannot hold its target)
     suspect: int | None  # node number named, None when the signature cannot tell the two apart
     reads: str  # "low" | "high": how the suspect's sensor reads (the leading node's, if none is named)
 
@@ -82,6 +82,10 @@ class ResidualFault:
         """One line naming the node(s) and the likely cause."""
         lead, trail = self.nodes
         size = f"residual {self.residual_kpa:+.0f} kPa when decided"
+        if self.kind == "air path":
+            where = "below" if self.reads == "low" else "above"
+            return (f"VALVE_{self.suspect:02d} air path: its chamber stays {where} its target, the sensor "
+                    f"agrees (leak, valve or supply; {size})")
         if self.suspect is not None:
             return f"VALVE_{self.suspect:02d} {self.kind}: sensor reads {self.reads} ({size})"
         a, b = ("low", "high") if self.residual_kpa > 0 else ("high", "low")
@@ -175,21 +179,35 @@ class ResidualMonitor:
         # d > 0: the leading sensor reads low (its reading dropped below its target at the onset) or the
         # trailing one reads high (its reading rose above its target); d < 0 the mirror
         sign = 1.0 if d > 0 else -1.0
-        # the onset: the last cycle of the look-back with the residual below a quarter of its level; the
-        # tracking errors from just before it over ONSET_WINDOW_S tell the node (later ones are motion)
+        # the onset: the last cycle of the look-back with the residual below a quarter of its level. A
+        # bias is a step of one node's reading away from its target: the largest one-cycle jump of its
+        # tracking error, in the direction the sign of d says, from the look-back's start to
+        # ONSET_WINDOW_S past the onset (later jumps are motion). Jumps, not the errors themselves: a
+        # node's steady tracking offset (10 kPa while holding) summed over the window named the other
+        # node of the pair for +25..+40 kPa biases on a leading node.
         low = np.flatnonzero(np.abs(self._hist[cycles, r]) < 0.25 * abs(d))
         i0 = int(low[-1]) + 1 if low.size else 0
         n_ev = max(2, round(ONSET_WINDOW_S / self.dt))
-        track = self._track[cycles[max(0, i0 - 2):i0 + n_ev]]
-        lead_ev = float(np.maximum(0.0, -sign * track[:, 2 * r]).sum() * self.dt)
-        trail_ev = float(np.maximum(0.0, sign * track[:, 2 * r + 1]).sum() * self.dt)
+        # tracking errors signed so that the fault's direction is positive for either node
+        track = self._track[cycles][:, 2 * r:2 * r + 2] * np.array([-sign, sign])
+        jumps = np.diff(track[:i0 + n_ev], axis=0) if min(len(track), i0 + n_ev) > 1 else np.zeros((1, 2))
+        lead_j, trail_j = (float(x) for x in np.maximum(0.0, jumps.max(axis=0)))
         suspect: int | None = None
         reads = "low" if d > 0 else "high"
-        if kind == "sensor bias" and max(lead_ev, trail_ev) >= 2.0 * min(lead_ev, trail_ev):
-            if lead_ev >= trail_ev:
-                suspect = 2 * r + 1
-            else:
-                suspect, reads = 2 * r + 2, ("high" if d > 0 else "low")
+        if kind == "sensor bias" and max(lead_j, trail_j) >= 2.0 * min(lead_j, trail_j):
+            side = 0 if lead_j >= trail_j else 1
+            suspect = 2 * r + 1 + side
+            if side:
+                reads = "high" if d > 0 else "low"
+            # A bias is regulated away by its node (its reading back on target within a few cycles);
+            # a chamber that cannot hold its target (a leak passing more air than the valve fills, a
+            # valve that does not open, the supply) drifts away from it over several cycles and stays:
+            # no one-cycle step of the size of the excursion, and still near its largest at the decision.
+            own = track[:, side] - track[:max(1, i0 - 2), side].mean()  # from its level before the onset
+            excursion, now = float(own.max()), float(own[-3:].mean())
+            if (now >= max(self.cfg.allowance_kpa, 0.75 * excursion)
+                    and max(lead_j, trail_j) < 0.5 * excursion):
+                kind = "air path"
         onset = int(k - self.started[r]) if self.started[r] >= 0 else 0
         return ResidualFault(t_s, k, r, d, onset, kind, suspect, reads)
 

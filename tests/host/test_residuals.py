@@ -74,6 +74,32 @@ def test_a_bias_on_one_node_is_found_on_its_pair_and_names_it(node: int, bias: f
     assert mon.faulted.sum() == 1 and mon.faulted[f.pair]
 
 
+def test_a_steady_tracking_offset_on_the_other_node_does_not_take_the_name() -> None:
+    """Holding nodes sit about 10 kPa under their targets (the bench's +40 kPa case on node 3); node 3's
+    step is named. Summing the tracking errors themselves over the onset window, node 4's steady
+    offset outweighed node 3's regulated-away step and the pair was reported as "cannot tell"."""
+    readings, commands = biased(3, 40.0, lag=4)
+    for cmd in commands:
+        cmd[2:4] += 10e3  # nodes 3 and 4 read 10 kPa under what they were sent, all along
+    _mon, found = run(readings, commands)
+    assert [(f.suspect, f.kind, f.reads) for _k, f in found] == [(3, "sensor bias", "high")]
+
+
+def test_a_chamber_that_falls_away_from_its_target_and_stays_is_an_air_path_fault() -> None:
+    """A leak larger than the valve can fill: node 10's reading (the truth) sinks under its unchanged
+    target over ten cycles and stays there; no one-cycle step as a bias makes, not regulated away."""
+    readings = []
+    for c in range(300):
+        p = P_TRUE.copy()
+        p[9] -= 6e3 * min(10, max(0, c - 30))  # 60 kPa short after 10 cycles
+        readings.append(p)
+    _mon, found = run(readings, [P_TRUE] * 300)
+    assert len(found) == 1
+    _k, f = found[0]
+    assert (f.pair, f.suspect, f.kind, f.reads) == (4, 10, "air path", "low")
+    assert "VALVE_10 air path: its chamber stays below its target, the sensor agrees" in f.cause
+
+
 def test_a_drift_is_reported_without_naming_one_node() -> None:
     """-5 kPa/s on node 3, the node tracking its reading all along: no onset step to tell which node."""
     readings = []
