@@ -15,8 +15,10 @@ soak stopped at 34.5 s under go-safe), so a go-safe soak would end at its first 
 hold-others that node's pair leaves the loop and rejoins, and the run goes on; the count is reported.
 
 Why a script and not a test: an hour of simulation is an hour and more of CPU; the suite runs the same
-code for a few simulated seconds (tests/system/test_soak.py). Figures only, no pass/fail exit code except
-for bad input (2) and a run that did not finish its task (1).
+code for a few simulated seconds (tests/system/test_soak.py), and ``.ci/run`` runs a 5-minute soak with
+``--check`` after the suite. Exit codes: 0 the task finished (and, with ``--check``, every goal held), 1 it
+did not finish (a stop, a signal) or, with ``--check``, a goal was missed (each one is named on stderr),
+2 bad input.
 """
 
 from __future__ import annotations
@@ -72,6 +74,30 @@ def memory_figures(samples: list[tuple[float, float]]) -> dict[str, Any]:
             "rss_peak_mb": round(max(s[1] for s in samples), 1), "rss_slope_mb_per_min": round(slope, 3),
             "rss_growth": round(float(m[-1] / m[0] - 1.0), 4),
             "rss_mb_by_minute": [[round(a / 60.0, 2), round(b, 1)] for a, b in samples]}
+
+
+RSS_GROWTH_GOAL = 0.05  # resident memory from the first simulated minute to the end: flat within 5 %
+
+
+def finished(fig: dict[str, Any]) -> bool:
+    """The host ran its task to the end: exit 0 alone is not that (a SIGTERM'd host exits 0 too)."""
+    return fig["exit_code"] == 0 and "finished" in str(fig["stop_cause"])
+
+
+def missed_goals(fig: dict[str, Any]) -> list[str]:
+    """The soak's goals (issue 12) that these figures miss, each as one line; empty when all hold."""
+    missed = []
+    if not finished(fig):
+        missed.append(f"the task did not finish: exit {fig['exit_code']}, stop cause {fig['stop_cause']!r}")
+    for key in ("frames_unaccounted", "true_limit_violations", "deadline_misses"):
+        if fig[key] != 0:
+            missed.append(f"{key} = {fig[key]}, expected 0")
+    if fig.get("samples", 0) < 2:
+        missed.append(f"{fig.get('samples', 0)} memory sample(s): a slope needs at least 2 simulated minutes")
+    elif abs(fig["rss_growth"]) > RSS_GROWTH_GOAL:
+        missed.append(f"RSS grew {fig['rss_growth']:+.1%} from {fig['rss_start_mb']} to "
+                      f"{fig['rss_end_mb']} MB after the first minute, expected within {RSS_GROWTH_GOAL:.0%}")
+    return missed
 
 
 def run(minutes: float, loss: float, jitter_ms: float, seed: int, out: Path | None,
@@ -139,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
     ap.add_argument("--out", type=Path, default=None, help="run folder (default runs/soak-<UTC time>)")
     ap.add_argument("--no-rrd", action="store_true", help="no rerun recording (to tell its memory apart)")
+    ap.add_argument("--check", action="store_true",
+                    help="exit 1 when a goal is missed (RSS flat within 5 %%, 0 frames unaccounted, 0 limit "
+                         "violations, 0 deadline misses, task finished), naming each on stderr")
     args = ap.parse_args(argv)
     if not args.minutes > 0:
         print(f"--minutes {args.minutes:g}: expected a positive number of simulated minutes", file=sys.stderr)
@@ -149,7 +178,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"soak: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({k: v for k, v in fig.items() if k != "rss_mb_by_minute"}))
-    return 0 if fig["exit_code"] == 0 else 1
+    missed = missed_goals(fig) if args.check else ([] if finished(fig) else missed_goals(fig)[:1])
+    for line in missed:
+        print(f"soak: goal missed: {line}", file=sys.stderr)
+    if args.check and not missed:
+        print("soak: every goal held", file=sys.stderr)
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":

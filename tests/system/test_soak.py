@@ -5,12 +5,14 @@ from __future__ import annotations
 import io
 import json
 
-from benchmarks.soak import main, memory_figures, run
+from benchmarks.soak import finished, main, memory_figures, missed_goals, run
 
 
 def test_a_short_soak_keeps_every_frame_and_every_limit(tmp_path) -> None:
     fig = run(0.05, 0.01, 0.5, 1, tmp_path / "soak", log=io.StringIO())
-    assert fig["exit_code"] == 0 and fig["frames_unaccounted"] == 0
+    assert fig["exit_code"] == 0 and fig["frames_unaccounted"] == 0 and finished(fig)
+    # 3 simulated seconds give one memory sample: --check says so rather than report a slope of nothing.
+    assert missed_goals(fig) == ["1 memory sample(s): a slope needs at least 2 simulated minutes"]
     assert fig["true_limit_violations"] == 0 and fig["deadline_misses"] == 0
     assert fig["frames_lost_by_fault"] > 0  # the 1 % loss acted
     assert fig["samples"] >= 1 and fig["rss_peak_mb"] >= fig["rss_start_mb"] > 0
@@ -44,3 +46,18 @@ def test_memory_figures_fit_the_slope_after_the_first_minute() -> None:
 def test_bad_minutes_is_a_one_line_error(capsys) -> None:
     assert main(["--minutes", "0"]) == 2
     assert "--minutes 0: expected a positive number" in capsys.readouterr().err
+
+
+def test_the_goals_name_what_was_missed() -> None:
+    ok = {"exit_code": 0, "stop_cause": "task 'figure8-paper' finished after 300 s", "frames_unaccounted": 0,
+          "true_limit_violations": 0, "deadline_misses": 0,
+          **memory_figures([(0.0, 300.0), (60.0, 310.0), (300.0, 320.0)])}
+    assert missed_goals(ok) == []
+    # The hour that was stopped by SIGTERM after 48 simulated seconds exited 0: not a finished soak.
+    stopped = {**ok, "stop_cause": "SIGTERM received"}
+    assert not finished(stopped)
+    assert missed_goals(stopped) == ["the task did not finish: exit 0, stop cause 'SIGTERM received'"]
+    grew = {**ok, "frames_unaccounted": 3, **memory_figures([(60.0, 300.0), (300.0, 330.0)])}
+    assert missed_goals(grew) == [
+        "frames_unaccounted = 3, expected 0",
+        "RSS grew +10.0% from 300.0 to 330.0 MB after the first minute, expected within 5%"]
