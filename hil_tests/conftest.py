@@ -20,6 +20,7 @@ if _REPO not in sys.path:
     sys.path.insert(0, _REPO)
 
 from hil_tests.netns import NetnsUnavailableError, PrivateNetwork, unavailable_reason  # noqa: E402
+from hil_tests.transport import Transport, describe, pick_transport  # noqa: E402
 
 BULKY = ("*.asc", "*.rrd", "*.csv")
 
@@ -77,6 +78,17 @@ def private_net() -> Iterator[PrivateNetwork]:
             yield net
     except NetnsUnavailableError as exc:
         pytest.skip(f"no private network namespace: {exc}")
+
+
+@pytest.fixture
+def hil_transport(record_property: pytest.RecordProperty) -> Iterator[Transport]:
+    """The real-time harness's cross-process bus, picked for this machine (``hil_tests.transport``):
+    ``socketcan:vcan0`` where the kernel has SocketCAN, else udp_multicast in a private network
+    namespace, else ``unix:``. Which one and why is printed (``-s``) and recorded in the report."""
+    with pick_transport() as transport:
+        print(f"\n{describe(transport)}")
+        record_property("hil_transport", describe(transport))
+        yield transport
 
 
 def socketcan_reason(channel: str = "vcan0") -> str | None:

@@ -1,5 +1,6 @@
-"""One HIL run: ``umarm bench`` and the real ``umarm host`` as two processes on udp_multicast, in a
-private network namespace, plus the checks every scenario shares.
+"""One HIL run: ``umarm bench`` and the real ``umarm host`` as two processes on the harness's
+cross-process bus (``hil_tests.transport``: socketcan:vcan0 where the kernel has SocketCAN, else
+udp_multicast in a private network namespace, else ``unix:``), plus the checks every scenario shares.
 
 Order: the bench starts first and prints its ready line once its bus is open, then waits for the
 host's first frame before its simulation clock starts (``--wait-for-host``: the host's start-up does not
@@ -42,6 +43,7 @@ from typing import Any
 import can
 
 from hil_tests.netns import GROUP, PrivateNetwork
+from hil_tests.transport import Transport
 from host.runlog.summary import write_summary
 
 BENCH_READY = "umarm bench: running on"
@@ -235,16 +237,17 @@ def _wait_for_startup(events_log: Path, proc: subprocess.Popen, timeout_s: float
         time.sleep(0.05)
 
 
-def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = "baseline",
+def run_hil(net: PrivateNetwork | Transport, run_dir: Path, task: str | Path, *, arm: str = "baseline",
             scenario: Path | str | None = None, host_duration_s: float | None = None, pose_port: int = 47120,
             host_args: tuple[str, ...] = (), timeout_s: float = 120.0, linger_s: float = 0.0,
             rate_hz: float = HIL_RATE_HZ, host_config: str | None = None, nice: int | None = HIL_NICE,
             rt_priority: int | None = HIL_RT_PRIORITY, signal_host_after_s: float | None = None) -> HilRun:
     """Run bench + host once; ``task`` is a shipped task name, a TOML path or TOML text.
 
-    ``scenario``: a scenario TOML path or TOML text; ``host_config``: host configuration TOML text
-    (e.g. a supervision policy); ``rt_priority`` / ``nice``: priority of both processes (``prioritise``;
-    both None: leave it).
+    ``net``: where the processes run and which bus joins them: a ``Transport`` (the harness's pick), or
+    a bare ``PrivateNetwork`` (udp_multicast in it). ``scenario``: a scenario TOML path or TOML text;
+    ``host_config``: host configuration TOML text (e.g. a supervision policy); ``rt_priority`` /
+    ``nice``: priority of both processes (``prioritise``; both None: leave it).
 
     ``linger_s``: keep the bench running this long after the host exits (e.g. so a node's own watchdog
     can be seen to act once the host is gone). ``signal_host_after_s``: SIGTERM the host process this
@@ -257,9 +260,12 @@ def run_hil(net: PrivateNetwork, run_dir: Path, task: str | Path, *, arm: str = 
     if isinstance(scenario, str):
         (run_dir / "scenario.toml").write_text(scenario, encoding="utf-8")
         scenario = run_dir / "scenario.toml"
-    bus = f"udp_multicast:{GROUP}"
+    bus = net.bus if isinstance(net, Transport) else f"udp_multicast:{GROUP}"
+    if isinstance(net, Transport):
+        pose_port = net.pose_port(pose_port)  # a free one outside a private namespace
     pose = f"udp://127.0.0.1:{pose_port}"
     run = HilRun(run_dir, rate_hz=rate_hz, arm=arm, scenario=None if scenario is None else str(scenario))
+    run.extra["transport"] = bus
     bench_cmd = [sys.executable, "-m", "tools.cli", "bench", "--bus", bus, "--arm", arm, "--pose", pose,
                  "--out", str(run.bench_dir), "--wait-for-host", "60"]
     if scenario is not None:

@@ -72,7 +72,7 @@ def run_in_netns(argv: Sequence[str], timeout: float = 60.0, **kwargs: Any) -> s
     return subprocess.run(cmd, timeout=timeout, check=False, **kwargs)
 
 
-def _default_sigint() -> None:
+def default_sigint() -> None:
     """Runs in the child before exec: SIGINT back to its default action.
 
     Why: a non-interactive shell starts background jobs (``pytest ... &``, nohup) with SIGINT ignored,
@@ -81,7 +81,8 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _env() -> dict[str, str]:
+def child_env() -> dict[str, str]:
+    """This environment with the repository on PYTHONPATH (``python -m hil_tests...`` in a child)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH", "")]))
     return env
@@ -124,8 +125,8 @@ class PrivateNetwork:
 
     def popen(self, argv: Sequence[str], **kwargs: Any) -> subprocess.Popen:
         """Start ``argv`` in the namespace (PYTHONPATH gets the repository, so ``python -m`` works)."""
-        kwargs.setdefault("env", _env())
-        kwargs.setdefault("preexec_fn", _default_sigint)
+        kwargs.setdefault("env", child_env())
+        kwargs.setdefault("preexec_fn", default_sigint)
         proc = subprocess.Popen(self.command(argv), **kwargs)
         self._children.append(proc)
         return proc
@@ -133,7 +134,7 @@ class PrivateNetwork:
     def run(self, argv: Sequence[str], timeout: float = 60.0, **kwargs: Any) -> subprocess.CompletedProcess:
         kwargs.setdefault("capture_output", True)
         kwargs.setdefault("text", True)
-        kwargs.setdefault("env", _env())
+        kwargs.setdefault("env", child_env())
         return subprocess.run(self.command(argv), timeout=timeout, check=False, **kwargs)
 
     def python_call(self, target: str, *args: Any, timeout: float = 60.0) -> Any:
@@ -149,11 +150,7 @@ class PrivateNetwork:
         return self.popen([sys.executable, str(CALL), target, json.dumps(list(args))], **kwargs)
 
     def close(self) -> None:
-        for proc in self._children:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(timeout=5)
-        self._children.clear()
+        end_processes(self._children)
         if self._holder is not None:
             if self._holder.poll() is None:
                 self._holder.kill()
@@ -162,6 +159,15 @@ class PrivateNetwork:
                 if stream:
                     stream.close()
             self._holder = None
+
+
+def end_processes(procs: list[subprocess.Popen]) -> None:
+    """Kill those of ``procs`` (started by this harness, by their pid) still running; empty the list."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)
+    procs.clear()
 
 
 def call_result(proc: subprocess.Popen, timeout: float = 60.0, target: str = "") -> Any:

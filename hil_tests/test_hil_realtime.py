@@ -1,5 +1,7 @@
-"""HIL in real time: the real ``umarm host`` process against the ``umarm bench`` process over python-can's
-``udp_multicast`` in a private network namespace, at the deployed 150 Hz with real-time priority.
+"""HIL in real time: the real ``umarm host`` process against the ``umarm bench`` process on the harness's
+cross-process bus (``hil_transport``: socketcan:vcan0 where the kernel has SocketCAN, else python-can's
+``udp_multicast`` in a private network namespace, else ``unix:``), at the deployed 150 Hz with
+real-time priority.
 
 Reduced to what needs real time (the behaviour at the deployed timing is tested, exactly, in virtual
 time by ``test_hil_virtual.py``): the transport and the process boundary (both traces frame for frame,
@@ -19,7 +21,7 @@ import pytest
 from bench import traces
 from hil_tests import checks
 from hil_tests.harness import HilRun, run_hil
-from hil_tests.netns import PrivateNetwork
+from hil_tests.transport import Transport
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "bench" / "scenarios" / "hil"
 HOLD = '[task]\nname = "hil-hold"\n\n[trajectory]\nkind = "hold"\nduration_s = 4.0\n'
@@ -42,10 +44,10 @@ def held(run: HilRun) -> HilRun:
     return run
 
 
-def test_posture_hold_at_150_hz(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
+def test_posture_hold_at_150_hz(hil_transport: Transport, hil_run_dir: Path) -> None:
     """Nominal: exit 0, both traces frame for frame, no node lost, wake-up lateness and SYNC -> status
     latency recorded (docs/hil.md)."""
-    run = held(run_hil(private_net, hil_run_dir, HOLD))
+    run = held(run_hil(hil_transport, hil_run_dir, HOLD))
     checks.check_nominal_exit(run)
     checks.check_limits(run)
     checks.check_frames(run)
@@ -60,9 +62,9 @@ def test_posture_hold_at_150_hz(private_net: PrivateNetwork, hil_run_dir: Path) 
 
 
 def test_sigterm_is_an_orderly_stop_with_both_traces_flushed(
-    private_net: PrivateNetwork, hil_run_dir: Path
+    hil_transport: Transport, hil_run_dir: Path
 ) -> None:
-    run = held(run_hil(private_net, hil_run_dir, HOLD, signal_host_after_s=2.0))
+    run = held(run_hil(hil_transport, hil_run_dir, HOLD, signal_host_after_s=2.0))
     assert run.host_rc == 0 and run.host_summary["stop_cause"] == "SIGTERM received", run.describe()
     assert run.host_summary["estop_reason"] is None
     checks.check_frames(run)
@@ -71,8 +73,9 @@ def test_sigterm_is_an_orderly_stop_with_both_traces_flushed(
 
 
 @pytest.mark.parametrize("scenario, node", [("node_dropout", 7), ("corrupt_persistent", 12)])
-def test_node_fault_smoke(private_net: PrivateNetwork, hil_run_dir: Path, scenario: str, node: int) -> None:
-    run = held(run_hil(private_net, hil_run_dir, HOLD, scenario=SCENARIOS / f"{scenario}.toml", linger_s=1.2))
+def test_node_fault_smoke(hil_transport: Transport, hil_run_dir: Path, scenario: str, node: int) -> None:
+    run = held(run_hil(hil_transport, hil_run_dir, HOLD, scenario=SCENARIOS / f"{scenario}.toml",
+                       linger_s=1.2))
     t_stop = checks.check_safe_stop(run, node_named=node, reason="COMM_LOSS")
     checks.check_frames(run)
     checks.check_limits(run)
@@ -83,16 +86,17 @@ def test_node_fault_smoke(private_net: PrivateNetwork, hil_run_dir: Path, scenar
     checks.check_safe_held(run, t_stop, silent=(node,) if scenario == "node_dropout" else ())
 
 
-def test_bus_flood_smoke(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
-    run = held(run_hil(private_net, hil_run_dir, HOLD, scenario=SCENARIOS / "babbling.toml", linger_s=1.0))
+def test_bus_flood_smoke(hil_transport: Transport, hil_run_dir: Path) -> None:
+    run = held(run_hil(hil_transport, hil_run_dir, HOLD, scenario=SCENARIOS / "babbling.toml", linger_s=1.0))
     checks.check_safe_stop(run, reason="COMM_LOSS")
     assert run.host_summary["stop_cause"].startswith("bus fault"), run.describe()
     got = {f.name for f in run.bench_frames() if f.rx and f.name in ("HOST_ESTOP", "HOST_NMT")}
     assert got == {"HOST_ESTOP", "HOST_NMT"}, run.describe()  # IDs below the flood win arbitration
 
 
-def test_mocap_loss_smoke(private_net: PrivateNetwork, hil_run_dir: Path) -> None:
-    run = held(run_hil(private_net, hil_run_dir, HOLD, scenario=SCENARIOS / "mocap_long.toml", linger_s=0.8))
+def test_mocap_loss_smoke(hil_transport: Transport, hil_run_dir: Path) -> None:
+    run = held(run_hil(hil_transport, hil_run_dir, HOLD, scenario=SCENARIOS / "mocap_long.toml",
+                       linger_s=0.8))
     t_stop = checks.check_safe_stop(run, reason="COMM_LOSS")
     assert run.host_summary["stop_cause"].startswith("pose stream lost"), run.describe()
     checks.check_frames(run)

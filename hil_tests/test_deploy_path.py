@@ -1,0 +1,206 @@
+"""The deploy path as a user runs it: docs/deploy.md's command lines and sample ``host.toml`` against the
+README's ``umarm bench`` line, as separate processes on the harness's cross-process bus, in real time.
+
+What a user does on a new set-up, in the doc's order, and what they would check:
+
+1. the bench (README, "Bench and host on vcan") comes up; ``umarm monitor`` (docs/deploy.md section 1)
+   in a terminal shows 24 rows ``PRE_OPERATIONAL`` / ``QUIET`` and ``no host (no SYNC seen)``, while
+   ``umarm host --listen-only`` decodes the bus: exit 0, every node seen, no rejection, nothing sent;
+2. the deploy command (the top of docs/deploy.md) with the doc's sample ``host.toml`` (section 3, read
+   through the host's own config reader first) runs the figure-8 for a short ``--duration``: exit 0,
+   ``summary.json`` at 150 Hz with the sample's supervision, all 24 nodes answering, both traces frame
+   for frame -- which also proves the listen-only host and the monitor sent nothing: the bench received
+   exactly the frames the deploy host sent; the monitor meanwhile shows the host's SYNC and 24 rows
+   ``OPERATIONAL`` / ``OK``;
+3. after the host's orderly stop the monitor shows ``no host``, the host's last command ``NMT
+   ENTER_SAFE all`` and 24 rows ``SAFE`` / ``QUIET``.
+
+Only the transport, the paths and the pose port (a free one outside a private namespace) are replaced,
+each against the value the doc shows (``hil_tests.doc_commands``), and ``--duration`` is added or
+shortened. The transport is the harness's pick (``hil_tests.transport``): ``socketcan:vcan0`` where the
+kernel has SocketCAN, else udp_multicast in a private namespace, else ``unix:``; the test prints which
+and why. Real time on a shared machine: a run whose host woke later than the 3-cycle liveness rule
+tolerates, or whose bench fell behind the wall clock (``bench.system.realtime_problem``), or that did
+not run its 150 Hz, skips with those figures (the rate and the liveness rule are never relaxed).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import shlex
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from hil_tests import checks
+from hil_tests.doc_commands import DEPLOY_MD, README_MD, marked_block, pose_url, substitute, umarm_command
+from hil_tests.harness import BENCH_READY, HIL_RATE_HZ, HilRun, _wait_line, prioritise
+from hil_tests.monitor_screen import Screen, open_screen, wait_for
+from hil_tests.transport import Transport, describe
+from host.config import load_host_config
+
+HOST_S = 3.0  # the deploy host's --duration: start-up ramp and a second of the figure-8's settle
+LISTEN_S = 2.0  # the listen-only check's --duration (the doc says 10 s; 20 heartbeats per node is plenty)
+DOC_POSE_PORT = 47120
+NODES = set(range(1, 25))
+
+
+def _rows_in(screen: Screen, state: str, live: str) -> bool:
+    rows = screen.rows.values()
+    return set(screen.rows) == NODES and all(r.state == state and r.live == live for r in rows)
+
+
+def _show(screen: Screen, what: str, how: str) -> str:
+    return f"monitor screen {what} ({how}):\n{screen.text}"
+
+
+def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transport, hil_run_dir: Path) -> None:
+    """The doc's bus check, deploy command and sample config on a real bus against a bench process."""
+    t = hil_transport
+    run_dir = hil_run_dir
+
+    # The sample host.toml of section 3, through the host's own reader (a ConfigError names the field).
+    config = run_dir / "host.toml"
+    config.write_text(marked_block(DEPLOY_MD, "toml: host-config"), encoding="utf-8")
+    cfg = load_host_config(config)
+    port = t.pose_port(DOC_POSE_PORT)
+    pose = (pose_url(DOC_POSE_PORT), pose_url(port))
+    bench_cmd = substitute(umarm_command(README_MD, "command: bench-on-vcan", "bench"),
+                           {"--bus": ("socketcan:vcan0", t.bus), "--pose": pose},
+                           add={"--out": str(run_dir / "bench")}, where="README.md bench-on-vcan")
+    monitor_cmd = substitute(umarm_command(DEPLOY_MD, "command: bus-check", "monitor"),
+                             {"--bus": ("socketcan:can0", t.bus)}, where="docs/deploy.md bus-check")
+    listen_cmd = substitute(umarm_command(DEPLOY_MD, "command: bus-check", "host", with_flag="--listen-only"),
+                            {"--bus": ("socketcan:can0", t.bus), "--duration": (None, f"{LISTEN_S:g}"),
+                             "--out": (None, str(run_dir / "listen"))}, where="docs/deploy.md bus-check")
+    host_cmd = substitute(umarm_command(DEPLOY_MD, "command: deploy-host", "host"),
+                          {"--bus": ("socketcan:can0", t.bus), "--pose": pose,
+                           "--config": ("/etc/umarm/host.toml", str(config)),
+                           "--out": (None, str(run_dir / "host"))},
+                          add={"--duration": f"{HOST_S:g}"}, where="docs/deploy.md deploy-host")
+    (run_dir / "commands.txt").write_text("\n".join(shlex.join(c) for c in
+                                                    (bench_cmd, monitor_cmd, listen_cmd, host_cmd)) + "\n")
+
+    run = HilRun(run_dir, rate_hz=HIL_RATE_HZ)
+    t0 = time.monotonic()
+    phases: dict[str, float] = {}  # wall seconds from the start to the end of each phase (figures only)
+
+    def mark(name: str) -> None:
+        phases[name] = round(time.monotonic() - t0, 2)
+
+    ready: str | None = None
+    bench_err = (run_dir / "bench.err").open("w")
+    bench = t.popen(bench_cmd, stdout=subprocess.PIPE, stderr=bench_err, text=True)
+    run.priority["bench"] = prioritise(bench.pid)
+    screen = None
+    try:
+        ready = _wait_line(bench, BENCH_READY, 60.0)
+        assert ready is not None, f"umarm bench did not report ready; {run.describe()}"
+        mark("bench_ready")
+        # 1. The bus check: monitor and listen-only host side by side, the bench idle (no host yet).
+        screen = open_screen(t, monitor_cmd, run_dir)
+        run.priority["monitor"] = prioritise(screen.pid)
+        with (run_dir / "listen.out").open("w") as out, (run_dir / "listen.err").open("w") as err:
+            listen = t.popen(listen_cmd, stdout=out, stderr=err, text=True)
+            before, _ = wait_for(screen, lambda s: _rows_in(s, "PRE_OPERATIONAL", "QUIET"), 20.0)
+            mark("monitor_before")
+            listen_rc = listen.wait(timeout=60)
+            mark("listen_only")
+        # 2. The deploy command.
+        with (run_dir / "host.out").open("w") as out, (run_dir / "host.err").open("w") as err:
+            host = t.popen(host_cmd, stdout=out, stderr=err, text=True)
+            run.priority["host"] = prioritise(host.pid)
+            during, _ = wait_for(screen, lambda s: _rows_in(s, "OPERATIONAL", "OK")
+                                 and s.host_line().startswith("host: SYNC cycle"), 60.0, until=host)
+            mark("monitor_during")
+            run.host_rc = host.wait(timeout=90)
+            mark("host")
+        # 3. After the orderly stop.
+        after, _ = wait_for(screen, lambda s: _rows_in(s, "SAFE", "QUIET")
+                            and s.host_line().startswith("no host (last SYNC"), 10.0)
+        mark("monitor_after")
+    finally:
+        if screen is not None:
+            screen.close()
+        if bench.poll() is None:
+            bench.send_signal(signal.SIGINT)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            rest, _ = bench.communicate(timeout=30)
+            (run_dir / "bench.out").write_text((ready or "") + (rest or ""), encoding="utf-8")
+        if bench.poll() is None:
+            bench.kill()
+            bench.wait(timeout=10)
+        bench_err.close()
+    run.bench_rc = bench.returncode
+    wall_s = time.monotonic() - t0
+    how = screen.how
+    for name, scr in (("before", before), ("during", during), ("after", after)):
+        (run_dir / f"monitor_{name}.txt").write_text(scr.text, encoding="utf-8")
+    run.host_summary = json.loads((run.host_dir / "summary.json").read_text(encoding="utf-8"))
+    run.bench_report = json.loads((run.bench_dir / "bench_report.json").read_text(encoding="utf-8"))
+    listen_summary = json.loads((run_dir / "listen" / "summary.json").read_text(encoding="utf-8"))
+    timing = run.host_summary["timing"]
+    run.extra.update({"transport": describe(t), "wall_s": wall_s, "phases_s": phases, "monitor": how,
+                      "listen_frames_rx": listen_summary["can"]["frames_rx"]})
+    run.write_metrics()
+    print(f"deploy path on {t.bus}: bench + listen-only + monitor + host in {wall_s:.1f} s wall; host "
+          f"lateness p99 {timing['lateness_us_p99']:.0f} us, max {timing['lateness_us_max']:.0f} us, "
+          f"loop rate {timing['loop_rate_hz']} Hz, bench max lag "
+          f"{run.bench_report['pacing']['max_lag_ms']:.1f} ms; monitor via {how}; phases (s) {phases}")
+
+    # What does not depend on the machine keeping real time.
+    assert run.bench_rc == 0, run.describe()
+    assert listen_rc == 0, f"listen-only exit {listen_rc}: {(run_dir / 'listen.err').read_text()[-1500:]}"
+    assert listen_summary["listen_only"] is True
+    assert listen_summary["can"]["frames_tx"] == 0
+    listen_trace = (run_dir / "listen" / "can_trace.asc").read_text(encoding="utf-8")
+    assert not [ln for ln in listen_trace.splitlines() if " Tx " in ln], "listen-only traced a sent frame"
+    assert not any(listen_summary["can"]["rejected"].values()), listen_summary["can"]["rejected"]
+    heard = {r["node"]: r for r in listen_summary["nodes"] if r["heartbeats"] > 0}
+    assert set(heard) == NODES, f"listen-only heard heartbeats from {sorted(heard)} only"
+    assert {r["state"] for r in heard.values()} == {"PRE_OPERATIONAL"}  # nobody started them
+    assert _rows_in(before, "PRE_OPERATIONAL", "QUIET"), _show(before, "before the host", how)
+    assert before.host_line() == "no host (no SYNC seen)", _show(before, "before the host", how)
+    assert all(r.crc == 0 and r.counter == 0 and r.faults == "-" for r in before.rows.values()), \
+        _show(before, "before the host", how)
+    assert "rejected frames (total, +new since last refresh): none" in before.header, \
+        _show(before, "before the host", how)
+
+    problem = run.timing_problem()
+    rate = timing["loop_rate_hz"] or 0.0
+    if problem is None and rate < 0.99 * HIL_RATE_HZ:
+        problem = (f"real time not held: the host ran {rate:g} of {HIL_RATE_HZ:g} Hz "
+                   f"({timing['deadline_misses']} deadline misses, {timing['skipped_cycles']} skipped)")
+    if problem:
+        pytest.skip(f"{problem}; monitor {run.priority}; {describe(t)}")
+
+    # The deploy command, as a user reads its result.
+    assert run.host_rc == 0, run.describe()
+    s = run.host_summary
+    assert s["exit_code"] == 0 and s["stop_cause"] == f"task {s['task']!r} finished after {HOST_S:g} s", \
+        run.describe()
+    assert s["rate_hz"] == HIL_RATE_HZ
+    assert s["supervision"]["lost_after_cycles"] == cfg.supervision.lost_after_cycles == 3  # the sample's
+    assert s["supervision"]["policy"] == cfg.supervision.policy
+    assert s["node_faults"]["degraded"] == [], s["node_faults"]
+    assert [n["node"] for n in s["nodes"] if n["status_frames"] > 0 and not n["lost"]] == sorted(NODES)
+    assert s["can"]["frames_tx"] > 0 and not any(s["can"]["rejected"].values()), s["can"]
+    assert (run.host_dir / "run.rrd").exists() == cfg.logging.rrd  # the sample's [logging] in force
+    out = (run_dir / "host.out").read_text(encoding="utf-8")
+    assert "loop rate" in out and "result              task finished, no node fault" in out, out
+    checks.check_nominal_exit(run)
+    # Frame for frame; and the bench received exactly what the deploy host sent, so the listen-only host
+    # and the monitor, on the same bus all along, sent nothing.
+    checks.check_frames(run)
+    checks.check_limits(run)
+
+    assert _rows_in(during, "OPERATIONAL", "OK"), _show(during, "while the host ran", how)
+    assert during.host_line().startswith("host: SYNC cycle"), _show(during, "while the host ran", how)
+    assert _rows_in(after, "SAFE", "QUIET"), _show(after, "after the host stopped", how)
+    why = _show(after, "after the host stopped", how)
+    assert after.host_line().startswith("no host (last SYNC cycle "), why
+    assert "last command NMT ENTER_SAFE all" in after.host_line(), why
