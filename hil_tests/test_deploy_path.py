@@ -38,7 +38,7 @@ import pytest
 
 from hil_tests import checks
 from hil_tests.doc_commands import DEPLOY_MD, README_MD, marked_block, pose_url, substitute, umarm_command
-from hil_tests.harness import BENCH_READY, HIL_RATE_HZ, HilRun, _wait_line, prioritise
+from hil_tests.harness import BENCH_READY, HIL_RATE_HZ, HIL_RT_PRIORITY, HilRun, _wait_line, prioritise
 from hil_tests.monitor_screen import Screen, open_screen, wait_for
 from hil_tests.transport import Transport, describe
 from host.config import load_host_config
@@ -95,7 +95,11 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
     ready: str | None = None
     bench_err = (run_dir / "bench.err").open("w")
     bench = t.popen(bench_cmd, stdout=subprocess.PIPE, stderr=bench_err, text=True)
-    run.priority["bench"] = prioritise(bench.pid)
+    # The bench one real-time level above the host and far above the monitor: on the arm the nodes
+    # are hardware of their own that no host process can starve, while here the host's and the
+    # monitor's start-up (imports, a second of CPU each) would take the bench's core for a whole
+    # SCHED_RR slice (100 ms; seen as a 97-102 ms bench lag in every run with all at one level).
+    run.priority["bench"] = prioritise(bench.pid, rt_priority=HIL_RT_PRIORITY + 1)
     screen = None
     try:
         ready = _wait_line(bench, BENCH_READY, 60.0)
@@ -103,7 +107,7 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
         mark("bench_ready")
         # 1. The bus check: monitor and listen-only host side by side, the bench idle (no host yet).
         screen = open_screen(t, monitor_cmd, run_dir)
-        run.priority["monitor"] = prioritise(screen.pid)
+        run.priority["monitor"] = prioritise(screen.pid, rt_priority=None)
         with (run_dir / "listen.out").open("w") as out, (run_dir / "listen.err").open("w") as err:
             listen = t.popen(listen_cmd, stdout=out, stderr=err, text=True)
             before, _ = wait_for(screen, lambda s: _rows_in(s, "PRE_OPERATIONAL", "QUIET"), 20.0)
@@ -176,7 +180,7 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
         problem = (f"real time not held: the host ran {rate:g} of {HIL_RATE_HZ:g} Hz "
                    f"({timing['deadline_misses']} deadline misses, {timing['skipped_cycles']} skipped)")
     if problem:
-        pytest.skip(f"{problem}; monitor {run.priority}; {describe(t)}")
+        pytest.skip(f"{problem}; {describe(t)}")
 
     # The deploy command, as a user reads its result.
     assert run.host_rc == 0, run.describe()

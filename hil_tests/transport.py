@@ -50,6 +50,7 @@ from hil_tests.netns import (
 )
 
 KINDS = ("socketcan", "udp_multicast", "unix")
+ENV = "UMARM_HIL_TRANSPORT"  # overrides the order, e.g. "unix" or "udp_multicast,unix"
 VCAN = "vcan0"
 VCAN_SETUP = f"ip link add dev {VCAN} type vcan && ip link set {VCAN} up"
 
@@ -202,20 +203,31 @@ def _try_unix() -> tuple[Transport | None, str]:
 _TRY = {"socketcan": _try_socketcan, "udp_multicast": _try_udp_multicast, "unix": _try_unix}
 
 
-def pick_transport(order: Sequence[str] = KINDS) -> Transport:
-    """The first transport of ``order`` this machine can give, its ``why`` naming the reason each earlier
-    one was passed over (``"udp_multicast:239.74.163.2 (...); not socketcan: the kernel has no ..."``).
+def harness_order() -> tuple[str, ...]:
+    """The harness's order: ``$UMARM_HIL_TRANSPORT`` (kinds, comma-separated, e.g. ``unix`` to compare a
+    run on the ``unix:`` bus with one on udp_multicast) or all of ``KINDS``."""
+    env = os.environ.get(ENV, "").strip()
+    return tuple(k.strip() for k in env.split(",") if k.strip()) if env else KINDS
 
-    ``order`` lets a test ask for a later fallback on purpose; the harness uses the full order. Raises
-    RuntimeError when none of ``order`` works (only possible without ``unix``)."""
+
+def pick_transport(order: Sequence[str] | None = None) -> Transport:
+    """The first transport of ``order`` (default ``harness_order()``) this machine can give, its ``why``
+    naming the reason each earlier one was passed over (``"udp_multicast:239.74.163.2: ...; not
+    socketcan: the kernel has no ..."``).
+
+    ``order`` lets a test ask for a later fallback on purpose. Raises RuntimeError when none of
+    ``order`` works (only possible without ``unix``), ValueError on an unknown kind."""
+    from_env = order is None and bool(os.environ.get(ENV, "").strip())
+    order = harness_order() if order is None else tuple(order)
     unknown = [k for k in order if k not in _TRY]
-    if unknown:
-        raise ValueError(f"unknown transport kinds {unknown}; expected some of {KINDS}")
+    if unknown or not order:
+        raise ValueError(f"transport kinds {list(order)} (${ENV} or order): expected some of {KINDS}")
     passed = []
     for kind in order:
         transport, reason = _TRY[kind]()
         if transport is not None:
-            notes = "; ".join(f"not {k}: {r}" for k, r in passed)
+            notes = "; ".join([f"not {k}: {r}" for k, r in passed]
+                              + ([f"order {','.join(order)} from ${ENV}"] if from_env else []))
             transport.why = f"{transport.bus}: {transport.why}" + (f"; {notes}" if notes else "")
             return transport
         passed.append((kind, reason))
