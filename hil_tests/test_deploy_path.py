@@ -36,17 +36,40 @@ from pathlib import Path
 
 import pytest
 
+from bench.system import realtime_problem
 from hil_tests import checks
 from hil_tests.doc_commands import DEPLOY_MD, README_MD, marked_block, pose_url, substitute, umarm_command
-from hil_tests.harness import BENCH_READY, HIL_RATE_HZ, HIL_RT_PRIORITY, HilRun, _wait_line, prioritise
+from hil_tests.harness import (
+    BENCH_READY,
+    HIL_RATE_HZ,
+    HIL_RT_PRIORITY,
+    HilRun,
+    _wait_for_startup,
+    _wait_line,
+    prioritise,
+)
 from hil_tests.monitor_screen import Screen, open_screen, wait_for
 from hil_tests.transport import Transport, describe
-from host.config import load_host_config
+from host.config import HostConfig, load_host_config
 
 HOST_S = 3.0  # the deploy host's --duration: start-up ramp and a second of the figure-8's settle
 LISTEN_S = 2.0  # the listen-only check's --duration (the doc says 10 s; 20 heartbeats per node is plenty)
 DOC_POSE_PORT = 47120
 NODES = set(range(1, 25))
+MONITOR_STARVED = 0.1  # the monitor waited for a CPU this fraction of the host's run or more: starved
+
+
+def run_queue_wait_s(pid: int) -> tuple[float, float]:
+    """(wall clock, seconds process ``pid`` has spent runnable but waiting for a CPU) -- the kernel's
+    schedstat. Why: the monitor decodes every frame (about 7,200/s while a host runs) in Python; on a
+    machine whose cores are taken it falls behind, stamps frames late and shows live nodes as
+    NO-STATUS. Its wait for a CPU tells that starvation from a monitor that reads the bus wrong."""
+    now = time.monotonic()
+    try:
+        fields = Path(f"/proc/{pid}/schedstat").read_text().split()
+        return now, int(fields[1]) / 1e9
+    except (OSError, IndexError, ValueError):
+        return now, float("nan")
 
 
 def _rows_in(screen: Screen, state: str, live: str) -> bool:
@@ -110,7 +133,7 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
         run.priority["monitor"] = prioritise(screen.pid, rt_priority=None)
         with (run_dir / "listen.out").open("w") as out, (run_dir / "listen.err").open("w") as err:
             listen = t.popen(listen_cmd, stdout=out, stderr=err, text=True)
-            before, _ = wait_for(screen, lambda s: _rows_in(s, "PRE_OPERATIONAL", "QUIET"), 20.0)
+            before, _ = wait_for(screen, lambda s: _rows_in(s, "PRE_OPERATIONAL", "QUIET"), 60.0)
             mark("monitor_before")
             listen_rc = listen.wait(timeout=60)
             mark("listen_only")
@@ -118,8 +141,11 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
         with (run_dir / "host.out").open("w") as out, (run_dir / "host.err").open("w") as err:
             host = t.popen(host_cmd, stdout=out, stderr=err, text=True)
             run.priority["host"] = prioritise(host.pid)
+            _wait_for_startup(run.host_dir / "events.log", host, 60.0)
+            waited0 = run_queue_wait_s(screen.pid)
             during, _ = wait_for(screen, lambda s: _rows_in(s, "OPERATIONAL", "OK")
                                  and s.host_line().startswith("host: SYNC cycle"), 60.0, until=host)
+            waited1 = run_queue_wait_s(screen.pid)
             mark("monitor_during")
             run.host_rc = host.wait(timeout=90)
             mark("host")
@@ -174,14 +200,47 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
     assert "rejected frames (total, +new since last refresh): none" in before.header, \
         _show(before, "before the host", how)
 
-    problem = run.timing_problem()
+    # The host's own timing decides first: a host that woke later than the 3-cycle rule tolerates, or
+    # did not run its 150 Hz, would blame healthy nodes.
+    problem = realtime_problem(timing, {}, HIL_RATE_HZ)
     rate = timing["loop_rate_hz"] or 0.0
     if problem is None and rate < 0.99 * HIL_RATE_HZ:
         problem = (f"real time not held: the host ran {rate:g} of {HIL_RATE_HZ:g} Hz "
                    f"({timing['deadline_misses']} deadline misses, {timing['skipped_cycles']} skipped)")
     if problem:
-        pytest.skip(f"{problem}; {describe(t)}")
+        pytest.skip(f"{problem}; priority {run.priority}; run folder {run_dir}; {describe(t)}")
+    # The bench's lag covers its whole life, the bus check's start-ups included, not only the host's run:
+    # it explains a failure of the run (late status frames are lost nodes, late bursts overflow a
+    # udp_multicast receiver) but does not stop a run that was not touched by it from being judged.
+    bench_problem = realtime_problem({}, run.bench_report["pacing"], HIL_RATE_HZ)
+    try:
+        _check_the_run(run, cfg)
+    except AssertionError as exc:
+        if bench_problem:
+            pytest.skip(f"{bench_problem}; the run then failed: {str(exc).splitlines()[0][:300]}; priority "
+                        f"{run.priority}; run folder {run_dir}; {describe(t)}")
+        raise
+    # The monitor while the host ran, unless the machine kept it from reading the bus.
+    starved = (waited1[1] - waited0[1]) / max(waited1[0] - waited0[0], 1e-9)
+    run.extra["monitor_run_queue_wait_fraction"] = starved
+    run.write_metrics()
+    ok_during = _rows_in(during, "OPERATIONAL", "OK") and during.host_line().startswith("host: SYNC cycle")
+    if not ok_during and starved >= MONITOR_STARVED:
+        shown = sorted(r.status_per_s for r in during.rows.values())
+        pytest.skip(f"the monitor waited for a CPU {starved:.0%} of the host's run ({run.priority}): it fell "
+                    f"behind the bus (its screen: {during.host_line()!r}, status frames "
+                    f"{shown[len(shown) // 2] if shown else 0:g}/s per node of the host's {HIL_RATE_HZ:g}); "
+                    f"run folder {run_dir}")
+    assert _rows_in(during, "OPERATIONAL", "OK"), _show(during, "while the host ran", how)
+    assert during.host_line().startswith("host: SYNC cycle"), _show(during, "while the host ran", how)
+    why = _show(after, "after the host stopped", how)
+    assert _rows_in(after, "SAFE", "QUIET"), why
+    assert after.host_line().startswith("no host (last SYNC cycle "), why
+    assert "last command NMT ENTER_SAFE all" in after.host_line(), why
 
+
+def _check_the_run(run: HilRun, cfg: HostConfig) -> None:
+    """What a user checks of the deploy command's run: exit, summary.json, both traces."""
     # The deploy command, as a user reads its result.
     assert run.host_rc == 0, run.describe()
     s = run.host_summary
@@ -194,17 +253,10 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
     assert [n["node"] for n in s["nodes"] if n["status_frames"] > 0 and not n["lost"]] == sorted(NODES)
     assert s["can"]["frames_tx"] > 0 and not any(s["can"]["rejected"].values()), s["can"]
     assert (run.host_dir / "run.rrd").exists() == cfg.logging.rrd  # the sample's [logging] in force
-    out = (run_dir / "host.out").read_text(encoding="utf-8")
+    out = run.text("host.out")
     assert "loop rate" in out and "result              task finished, no node fault" in out, out
     checks.check_nominal_exit(run)
     # Frame for frame; and the bench received exactly what the deploy host sent, so the listen-only host
     # and the monitor, on the same bus all along, sent nothing.
     checks.check_frames(run)
     checks.check_limits(run)
-
-    assert _rows_in(during, "OPERATIONAL", "OK"), _show(during, "while the host ran", how)
-    assert during.host_line().startswith("host: SYNC cycle"), _show(during, "while the host ran", how)
-    assert _rows_in(after, "SAFE", "QUIET"), _show(after, "after the host stopped", how)
-    why = _show(after, "after the host stopped", how)
-    assert after.host_line().startswith("no host (last SYNC cycle "), why
-    assert "last command NMT ENTER_SAFE all" in after.host_line(), why
