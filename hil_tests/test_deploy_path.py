@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shlex
 import signal
 import subprocess
@@ -56,7 +57,35 @@ HOST_S = 3.0  # the deploy host's --duration: start-up ramp and a second of the 
 LISTEN_S = 2.0  # the listen-only check's --duration (the doc says 10 s; 20 heartbeats per node is plenty)
 DOC_POSE_PORT = 47120
 NODES = set(range(1, 25))
+LEVEL = {"bench": 1, "host": 0, "monitor": None}  # SCHED_RR HIL_RT_PRIORITY + level; None: nice -10
 MONITOR_STARVED = 0.1  # the monitor waited for a CPU this fraction of the host's run or more: starved
+
+
+def pin(pid: int, role: str) -> str:
+    """Put process ``pid`` on its own CPUs: the bench on the last CPU, host and monitor on the others.
+
+    Why: Linux gives real-time tasks at most ``sched_rt_runtime_us`` (95 %) of each CPU per second and
+    then stops them all for the rest of that second. The bench (about 70 % of a core) and the host
+    (about 30 %) on one CPU hit that: seen as both stalled 47-54 ms at once. Apart, neither CPU's
+    real-time load comes near the limit. One CPU: left alone. Returns what was set, for the report."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return "one CPU"
+    chosen = {cpus[-1]} if role == "bench" else set(cpus[:-1])
+    try:
+        os.sched_setaffinity(pid, chosen)
+    except OSError as exc:
+        return f"affinity not set: {exc}"
+    return "CPU " + ",".join(str(c) for c in sorted(chosen))
+
+
+def place(pid: int, role: str) -> str:
+    """The role's priority (``LEVEL``: a SCHED_RR level, or None for nice -10) and, for bench and host,
+    its CPUs (``pin``); what was set, for the report."""
+    level = LEVEL[role]
+    if level is None:
+        return f"{prioritise(pid, rt_priority=None)}"
+    return f"{prioritise(pid, rt_priority=HIL_RT_PRIORITY + level)}, {pin(pid, role)}"
 
 
 def run_queue_wait_s(pid: int) -> tuple[float, float]:
@@ -118,11 +147,13 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
     ready: str | None = None
     bench_err = (run_dir / "bench.err").open("w")
     bench = t.popen(bench_cmd, stdout=subprocess.PIPE, stderr=bench_err, text=True)
-    # The bench one real-time level above the host and far above the monitor: on the arm the nodes
-    # are hardware of their own that no host process can starve, while here the host's and the
-    # monitor's start-up (imports, a second of CPU each) would take the bench's core for a whole
-    # SCHED_RR slice (100 ms; seen as a 97-102 ms bench lag in every run with all at one level).
-    run.priority["bench"] = prioritise(bench.pid, rt_priority=HIL_RT_PRIORITY + 1)
+    # Priorities: bench > host (SCHED_RR) > monitor (nice -10). The bench stands in for the nodes,
+    # hardware of their own that no host process can starve; with bench and host at one level the
+    # host's and the monitor's start-up (imports, about a second of CPU each) held the bench's core for
+    # a whole SCHED_RR slice (100 ms: a 97-102 ms bench lag in every run). The monitor is what a user
+    # starts from a shell, a normal process; at a real-time level beside the host (it decodes every
+    # frame, about 7,200/s) it made the host wake up to 23-51 ms late.
+    run.priority["bench"] = place(bench.pid, "bench")
     screen = None
     try:
         ready = _wait_line(bench, BENCH_READY, 60.0)
@@ -130,7 +161,7 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
         mark("bench_ready")
         # 1. The bus check: monitor and listen-only host side by side, the bench idle (no host yet).
         screen = open_screen(t, monitor_cmd, run_dir)
-        run.priority["monitor"] = prioritise(screen.pid, rt_priority=None)
+        run.priority["monitor"] = place(screen.pid, "monitor")
         with (run_dir / "listen.out").open("w") as out, (run_dir / "listen.err").open("w") as err:
             listen = t.popen(listen_cmd, stdout=out, stderr=err, text=True)
             before, _ = wait_for(screen, lambda s: _rows_in(s, "PRE_OPERATIONAL", "QUIET"), 60.0)
@@ -140,7 +171,7 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
         # 2. The deploy command.
         with (run_dir / "host.out").open("w") as out, (run_dir / "host.err").open("w") as err:
             host = t.popen(host_cmd, stdout=out, stderr=err, text=True)
-            run.priority["host"] = prioritise(host.pid)
+            run.priority["host"] = place(host.pid, "host")
             _wait_for_startup(run.host_dir / "events.log", host, 60.0)
             waited0 = run_queue_wait_s(screen.pid)
             during, _ = wait_for(screen, lambda s: _rows_in(s, "OPERATIONAL", "OK")
@@ -201,14 +232,17 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
         _show(before, "before the host", how)
 
     # The host's own timing decides first: a host that woke later than the 3-cycle rule tolerates, or
-    # did not run its 150 Hz, would blame healthy nodes.
+    # whose cycles overran their deadlines so that it skipped some (the machine took its core
+    # mid-cycle: compute p99 11 ms was seen), would blame healthy nodes. Not the loop rate: a host that
+    # stopped early has none, and that is for the checks below to judge.
     problem = realtime_problem(timing, {}, HIL_RATE_HZ)
-    rate = timing["loop_rate_hz"] or 0.0
-    if problem is None and rate < 0.99 * HIL_RATE_HZ:
-        problem = (f"real time not held: the host ran {rate:g} of {HIL_RATE_HZ:g} Hz "
-                   f"({timing['deadline_misses']} deadline misses, {timing['skipped_cycles']} skipped)")
+    if problem is None and timing["skipped_cycles"]:
+        problem = (f"real time not held at {HIL_RATE_HZ:g} Hz: the host skipped {timing['skipped_cycles']} "
+                   f"cycles ({timing['deadline_misses']} deadline misses, compute p99 "
+                   f"{timing['compute_us_p99'] / 1e3:.1f} ms, max {timing['compute_us_max'] / 1e3:.1f} ms)")
     if problem:
-        pytest.skip(f"{problem}; priority {run.priority}; run folder {run_dir}; {describe(t)}")
+        pytest.skip(f"{problem}; host: {run.host_summary['stop_cause']}; priority {run.priority}; "
+                    f"run folder {run_dir}; {describe(t)}")
     # The bench's lag covers its whole life, the bus check's start-ups included, not only the host's run:
     # it explains a failure of the run (late status frames are lost nodes, late bursts overflow a
     # udp_multicast receiver) but does not stop a run that was not touched by it from being judged.
@@ -247,6 +281,8 @@ def _check_the_run(run: HilRun, cfg: HostConfig) -> None:
     assert s["exit_code"] == 0 and s["stop_cause"] == f"task {s['task']!r} finished after {HOST_S:g} s", \
         run.describe()
     assert s["rate_hz"] == HIL_RATE_HZ
+    # No cycle skipped and none woken late (checked above): the loop ran the deployed 150 Hz.
+    assert s["timing"]["loop_rate_hz"] == pytest.approx(HIL_RATE_HZ, rel=0.01), s["timing"]
     assert s["supervision"]["lost_after_cycles"] == cfg.supervision.lost_after_cycles == 3  # the sample's
     assert s["supervision"]["policy"] == cfg.supervision.policy
     assert s["node_faults"]["degraded"] == [], s["node_faults"]
