@@ -82,6 +82,22 @@ def open_bus(text: str, bitrate: int | None = None) -> can.BusABC:
         raise BusError(f"--bus {spec}: cannot open the bus: {type(exc).__name__}: {exc}") from None
 
 
+def discard_queued(bus: can.BusABC, limit: int = 10_000) -> int:
+    """Read and drop the frames already waiting on ``bus`` (at most ``limit``); how many.
+
+    Why: ``umarm host`` opens its bus before it builds its controller (seconds on a loaded PC), and
+    nodes powered before it keep sending heartbeats meanwhile. The kernel queues them until the socket's
+    receive buffer is full and drops the rest, so the host's first read was a stale backlog followed by
+    a gap: an alive-counter error on every node and a run reported DEGRADED (seen on udp_multicast:
+    7 heartbeats per node lost during a 7 s start-up, hil_tests/test_deploy_path.py). Frames older than
+    the first cycle mean nothing to the host; each node's E2E reference starts at its first fresh frame.
+    ``limit`` bounds the loop on a bus that a babbling node floods faster than it can be read."""
+    n = 0
+    while n < limit and bus.recv(timeout=0) is not None:
+        n += 1
+    return n
+
+
 def _no_address_family(exc: BaseException | None) -> bool:
     """True if ``exc`` (or what it wraps) is EAFNOSUPPORT: the kernel knows no such socket family."""
     while exc is not None:

@@ -46,7 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dbc.protocol import load_protocol
     from host.app import HostApp
-    from host.can_io import open_bus
+    from host.can_io import discard_queued, open_bus
     from host.config import load_host_config
     from host.model.arm import load_arm
     from host.pose_source import PoseSource
@@ -100,6 +100,10 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"umarm host: {'listening on' if args.listen_only else 'task ' + repr(task.name) + ' on'} "
               f"{args.bus} at {args.rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
+        stale = discard_queued(bus)  # queued while the controller was built: older than the first cycle
+        if stale:
+            print(f"umarm host: discarded {stale} frames queued during start-up (older than the first cycle)",
+                  file=sys.stderr, flush=True)
         try:
             code = app.run()
         finally:
