@@ -19,9 +19,11 @@ Only the transport, the paths and the pose port (a free one outside a private na
 each against the value the doc shows (``hil_tests.doc_commands``), and ``--duration`` is added or
 shortened. The transport is the harness's pick (``hil_tests.transport``): ``socketcan:vcan0`` where the
 kernel has SocketCAN, else udp_multicast in a private namespace, else ``unix:``; the test prints which
-and why. Real time on a shared machine: a run whose host woke later than the 3-cycle liveness rule
-tolerates, or whose bench fell behind the wall clock (``bench.system.realtime_problem``), or that did
-not run its 150 Hz, skips with those figures (the rate and the liveness rule are never relaxed).
+and why. Real time on a shared machine (the rate and the liveness rule are never relaxed): a run whose
+host woke later than the 3-cycle rule tolerates or skipped a cycle (``bench.system.realtime_problem``)
+skips with those figures; a bench that fell behind the wall clock skips the run only if the run then
+failed (its lag covers the bus check too); a monitor starved of CPU skips only its screen during the run
+(docs/hil.md, "Real time at 150 Hz"). Everything else is asserted, the 150 Hz loop rate among it.
 """
 
 from __future__ import annotations
