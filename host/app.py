@@ -24,6 +24,7 @@ failure (raised as UmarmError before the loop, printed by the CLI).
 from __future__ import annotations
 
 import asyncio
+import gc
 import signal
 import sys
 import traceback
@@ -42,6 +43,7 @@ from host.controller.core import Controller, ControllerFaultError, Measurement, 
 from host.metrics import RunMetrics
 from host.model.arm import ArmModel
 from host.pose_source import PoseSource
+from host.realtime import CycleProbe, ProcessMeasures, SlackCollector
 from host.residuals import ResidualFault, ResidualMonitor
 from host.runlog.can_trace import CanTrace
 from host.runlog.run_folder import RunFolder
@@ -97,6 +99,7 @@ class HostApp:
         on_cycle: Callable[[HostApp], None] | None = None,
         install_signals: bool = True,
         cpu_clock: Callable[[], int] | None = None,
+        realtime: bool = False,
     ) -> None:
         self.arm, self.task, self.cfg = arm, task, cfg
         self.rate_hz = rate_hz
@@ -123,7 +126,12 @@ class HostApp:
                           if cfg.residuals.enabled and not listen_only else None)
         self._suspect_pairs: set[int] = set()  # pairs the residual monitor took out of the loop (isolate)
         self._residual_quiet_until = -np.inf  # host time until which the monitor judges no pair
-        self.sched = Scheduler(rate_hz, spin_s=cfg.spin_s)
+        # host.realtime, real time only (``umarm host``): the [realtime] measures, applied by run(); the
+        # per-cycle attribution of slow cycles; the collector run in each cycle's slack
+        self.rt_measures = ProcessMeasures(cfg.realtime) if realtime else None
+        self.probe = CycleProbe(cfg.realtime.worst_cycles) if realtime else None
+        self.slack_gc = SlackCollector() if realtime and cfg.realtime.gc_collect_in_slack else None
+        self.sched = Scheduler(rate_hz, spin_s=cfg.spin_s, probe=self.probe)
         self.metrics = RunMetrics(scored_from_s=task.scored_from_s)
         self._first_cycle_s = self._last_cycle_s = 0.0  # host time of the first and last control cycle
         self.state_log = StateLog(run_folder.state_log) if run_folder and not listen_only else None
@@ -183,8 +191,18 @@ class HostApp:
 
     # -- main --------------------------------------------------------------------------------------
     def run(self) -> int:
-        """Run on a fresh real-time event loop; returns the exit code."""
-        return asyncio.run(self.run_async())
+        """Run on a fresh real-time event loop; returns the exit code. With ``realtime``, the [realtime]
+        measures are applied first (before the first frame: the start-up collection may take 100 ms)
+        and undone after, so an in-process caller gets its process back."""
+        if self.rt_measures is not None:
+            self.rt_measures.apply()
+        try:
+            return asyncio.run(self.run_async())
+        finally:
+            if self.rt_measures is not None:
+                self.rt_measures.restore()
+            if self.probe is not None:
+                self.probe.close()
 
     async def run_async(self) -> int:
         """The host program on the running loop (real or virtual time); returns the exit code."""
@@ -303,9 +321,24 @@ class HostApp:
         return Measurement(np.asarray(q, float), p)
 
     async def _run_loop(self) -> Stop:
+        """The control cycles, with the collector moved into each cycle's slack when configured (the
+        objects start-up made are frozen first: cheap, a list splice, no collection on the bus)."""
+        if self.probe is not None:
+            self.probe.reset()  # the worst-cycle table covers the control cycles, as ``timing`` does
+        if self.rt_measures is not None and self.cfg.realtime.gc_freeze:
+            gc.freeze()
+        if self.slack_gc is not None:
+            self.slack_gc.start()
+        try:
+            return await self._control_cycles()
+        finally:
+            if self.slack_gc is not None:
+                self.slack_gc.stop()
+
+    async def _control_cycles(self) -> Stop:
         assert self.controller is not None
         ctl, sup, io = self.controller, self.sup, self.io
-        self.sched = Scheduler(self.rate_hz, spin_s=self.cfg.spin_s)
+        self.sched = Scheduler(self.rate_hz, spin_s=self.cfg.spin_s, probe=self.probe)
         self.sched.start()
         duration = self.task.duration_s if self.duration_s is None else self.duration_s
         cpu = self.cpu_clock
@@ -357,6 +390,8 @@ class HostApp:
             self._log_cycle(out, meas, tick.cycle, compute_ns / 1e3, tick.lateness_ns / 1e3)
             if self.on_cycle is not None:
                 self.on_cycle(self)
+            if self.slack_gc is not None:  # the cycle's work is done: collect if the slack allows
+                self.slack_gc.after_cycle(self.sched.slack_s())
 
     def _transmit_verdict(self, refused: int) -> Stop | None:
         """Count the cycles in a row whose frames the bus refused; stop after ``tx_fail_after_cycles``.
@@ -692,7 +727,17 @@ class HostApp:
             "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes),
                             "lost_after_cycles": self.cfg.supervision.lost_after_cycles},
             "stop_sequence": self.stop_sequence,
+            "realtime": self._realtime_summary(),
         }
+
+    def _realtime_summary(self) -> dict[str, Any] | None:
+        """What of [realtime] was requested and applied, the slack collector's work, and the attribution
+        of the slow cycles (host.realtime); None off real time."""
+        if self.rt_measures is None or self.probe is None:
+            return None
+        return {**self.rt_measures.record(),
+                "slack_gc": self.slack_gc.summary() if self.slack_gc is not None else None,
+                **self.probe.summary()}
 
 
 def _ranges(nodes: tuple[int, ...]) -> str:

@@ -12,6 +12,7 @@ from pathlib import Path
 from dbc.names import N_NODES, FaultFlag
 from host.controller.config import ControllerConfig, parse_controller
 from host.fields import Fields, read_toml
+from host.realtime import RealtimeConfig
 from host.residuals import POLICIES as RESIDUAL_POLICIES
 from host.residuals import ResidualConfig
 from host.supervision import POLICIES, SupervisionConfig
@@ -35,6 +36,7 @@ class HostConfig:
     # a bare loop timer wakes ~0.6 ms late because epoll counts in whole milliseconds.
     spin_s: float = 0.001
     logging: LoggingConfig = field(default_factory=LoggingConfig)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)  # process measures (host.realtime)
     source: str = "(defaults)"
 
 
@@ -55,7 +57,7 @@ def _stop_flags(s: Fields, default: tuple[str, ...]) -> tuple[str, ...]:
 
 def parse_host_config(table: dict, source: str) -> HostConfig:
     top = Fields(table, source)
-    top.reject_unknown(["controller", "supervision", "residuals", "pose", "timing", "logging"])
+    top.reject_unknown(["controller", "supervision", "residuals", "pose", "timing", "logging", "realtime"])
     ctl = parse_controller(top.sub("controller"))
     s = top.sub("supervision")
     if s.has("max_e2e_errors"):  # was a host setting; the protocol's now, so every receiver uses one number
@@ -113,6 +115,7 @@ def parse_host_config(table: dict, source: str) -> HostConfig:
             rrd=lg.boolean("rrd", dl.rrd),
             rrd_every=lg.integer("rrd_every", dl.rrd_every, lo=1),
         ),
+        realtime=parse_realtime(top.sub("realtime")),
         source=source,
     )
 
@@ -129,4 +132,32 @@ def parse_residuals(f: Fields) -> ResidualConfig:
         allowance_kpa=f.number("allowance_kpa", d.allowance_kpa, lo=0.0, hi=400.0, lo_open=True),
         decision_kpa_s=f.number("decision_kpa_s", d.decision_kpa_s, lo=0.0, hi=100.0, lo_open=True),
         onset_s=f.number("onset_s", d.onset_s, lo=0.0, hi=2.0, lo_open=True),
+    )
+
+
+MAX_CPU = 4095  # the kernel's largest CONFIG_NR_CPUS; whether the CPU exists is checked at start-up
+
+
+def parse_realtime(f: Fields) -> RealtimeConfig:
+    """``[realtime]``: the process measures of host.realtime. A priority outside SCHED_FIFO's 1..99 is an
+    error here; a CPU this machine does not have is only known where the host runs, so that is a warning
+    at start-up (the same file may serve several PCs)."""
+    f.reject_unknown(["gc_freeze", "gc_collect_in_slack", "mlockall", "sched_fifo_priority", "cpu_affinity",
+                      "worst_cycles"])
+    d = RealtimeConfig()
+    cpus = f.table.get("cpu_affinity", list(d.cpu_affinity))
+    if (not isinstance(cpus, list)
+            or not all(isinstance(c, int) and not isinstance(c, bool) and 0 <= c <= MAX_CPU for c in cpus)):
+        raise f.fail("cpu_affinity", cpus,
+                     f"an array of CPU numbers 0..{MAX_CPU} (empty: keep the inherited set)")
+    if len(set(cpus)) != len(cpus):
+        raise f.fail("cpu_affinity", cpus, "CPU numbers without duplicates")
+    prio = f.integer("sched_fifo_priority", d.sched_fifo_priority, lo=0, hi=99)
+    return RealtimeConfig(
+        gc_freeze=f.boolean("gc_freeze", d.gc_freeze),
+        gc_collect_in_slack=f.boolean("gc_collect_in_slack", d.gc_collect_in_slack),
+        mlockall=f.boolean("mlockall", d.mlockall),
+        sched_fifo_priority=prio,
+        cpu_affinity=tuple(sorted(cpus)),
+        worst_cycles=f.integer("worst_cycles", d.worst_cycles, lo=0, hi=1000),
     )

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from host.rates import MAX_RATE_HZ
+from host.realtime import CycleProbe
 from host.streaming import Quantiles
 
 TIMING_LO_NS, TIMING_HI_NS = 1e3, 1e11  # cycle timing percentiles to 0.1 % between 1 us and 100 s
@@ -63,9 +64,11 @@ class TimingStats:
             "skipped_cycles": self.skipped,
             "compute_us_p50": c.percentile(50) / 1e3,
             "compute_us_p99": c.percentile(99) / 1e3,
+            "compute_us_p999": c.percentile(99.9) / 1e3,
             "compute_us_max": float(c.max) / 1e3 if c.count else 0.0,
             "lateness_us_p50": lat.percentile(50) / 1e3,
             "lateness_us_p99": lat.percentile(99) / 1e3,
+            "lateness_us_p999": lat.percentile(99.9) / 1e3,
             "lateness_us_max": float(lat.max) / 1e3 if lat.count else 0.0,
         }
 
@@ -81,7 +84,8 @@ class Scheduler:
     A cycle misses its deadline when its work ends after the next deadline (it overran its slot).
     """
 
-    def __init__(self, rate_hz: float, clock: Callable[[], float] | None = None, spin_s: float = 0.0) -> None:
+    def __init__(self, rate_hz: float, clock: Callable[[], float] | None = None, spin_s: float = 0.0,
+                 probe: CycleProbe | None = None) -> None:
         if not (0.0 < rate_hz <= MAX_RATE_HZ):
             raise ValueError(f"rate {rate_hz} Hz outside (0, {MAX_RATE_HZ:g}]")
         if spin_s < 0.0:
@@ -94,6 +98,7 @@ class Scheduler:
         self.t0_ns: int | None = None
         self._next = 0
         self._current: Tick | None = None
+        self.probe = probe  # host.realtime: records each cycle's disturbances, decides nothing
 
     @property
     def next_cycle(self) -> int:
@@ -153,6 +158,8 @@ class Scheduler:
         self._next = k + 1
         tick = Tick(cycle=k, deadline_ns=deadline, wake_ns=now, t_s=self.grid_ns(k) * 1e-9)
         self._current = tick
+        if self.probe is not None:
+            self.probe.woke(k, tick.lateness_ns)
         return tick
 
     def done(self) -> int:
@@ -168,7 +175,16 @@ class Scheduler:
         if end > self.t0_ns + self.grid_ns(tick.cycle + 1):  # ended after the next slot began
             self.stats.misses += 1
         self._current = None
+        if self.probe is not None:
+            self.probe.done(compute)
         return compute
+
+    def slack_s(self) -> float:
+        """Time left now before the next wake-up (the next deadline less the spin), seconds; negative
+        when the cycle overran. What the work after the send may still spend (host.realtime)."""
+        if self.t0_ns is None:
+            return 0.0
+        return (self.t0_ns + self.grid_ns(self._next) - self.spin_ns - self.clock_ns()) * 1e-9
 
 
 async def _until(t_ns: int) -> None:

@@ -97,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             cpu_clock=time.perf_counter_ns,
             on_cycle=None if bar is None else progress,
+            realtime=True,  # the [realtime] measures and the worst-cycle table (host.realtime)
         )
         print(f"umarm host: {'listening on' if args.listen_only else 'task ' + repr(task.name) + ' on'} "
               f"{args.bus} at {args.rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
