@@ -16,12 +16,16 @@ first "lost" node); what runs each cycle is the deployed host. The sets are cumu
 * ``gc``: ``gc_freeze`` + ``gc_collect_in_slack`` (the defaults);
 * ``mlock``: + ``mlockall``;
 * ``fifo``: + ``sched_fifo_priority`` (``--fifo-priority``);
-* ``affinity``: + ``cpu_affinity = [--cpu]``.
+* ``affinity``: + ``cpu_affinity = [--cpu]``;
+
+and ``fifo_only``: SCHED_FIFO alone, the collector left as CPython runs it (what the gc measures do
+once scheduling is out of the way).
 
 One JSON line per set: compute time (wake-up to send) max / p99.9 / p99 / p50 in us, lateness, deadline
 misses, the attribution counts of host.realtime (cycles with a collection, page faults, involuntary
 switches inside the compute window), its worst-cycle table, what was applied and the load average
-before and after. Then a table of the figures, and the probe's own cost per cycle measured here.
+before and after. Then a table of the figures, the probe's own cost per cycle, and the collector's
+pause with the host's start-up in memory, full and young, before and after ``gc.freeze()``.
 Figures only: they depend on the machine and what else runs on it; nothing is asserted.
 """
 
@@ -44,28 +48,38 @@ from typing import Any
 from hil_tests.harness import prioritise
 
 ROOT = Path(__file__).resolve().parents[1]
-SETS = ("baseline", "gc", "mlock", "fifo", "affinity")
+SETS = ("baseline", "gc", "mlock", "fifo", "affinity")  # cumulative
+EXTRA_SETS = ("fifo_only",)  # SCHED_FIFO without the gc measures: the collector's effect under SCHED_FIFO
 PERIOD_S = 12.0  # the shipped figure-8's loop
 # What the benchmark changes besides [realtime]: the run must go on through the stalls it measures (a
 # shared machine stalls a SCHED_OTHER host for 100 ms and more), so a "lost" node is held and restarted
-# instead of stopping the run, and a residual finding is reported, not acted on. The compute per cycle
+# instead of stopping the run, a residual finding is reported, not acted on, and a pose gap does not
+# end it (0.25 s ended the first runs here; an overloaded SCHED_OTHER host even saw 10 s without a
+# datagram: the controller then steps on the last pose, which costs the same per cycle). The compute per cycle
 # is the deployed one (the same supervision, residual monitor, controller and logging run every cycle).
 SUPERVISION = """[supervision]
 lost_after_cycles = 1000
 policy = "hold-others"
 [residuals]
 policy = "report"
+[pose]
+timeout_s = 3600.0
 
 """
 
 
 def realtime_table(name: str, cpu: int, fifo_priority: int) -> str:
-    """The ``[realtime]`` section of set ``name`` (cumulative, see the module doc)."""
-    k = SETS.index(name)
-    on = str(k >= 1).lower()
+    """The ``[realtime]`` section of set ``name`` (cumulative, see the module doc; ``fifo_only``:
+    SCHED_FIFO alone, the collector as CPython runs it)."""
+    if name == "fifo_only":
+        gc_on, mlock, fifo, aff = False, False, True, False
+    else:
+        k = SETS.index(name)
+        gc_on, mlock, fifo, aff = k >= 1, k >= 2, k >= 3, k >= 4
+    on = str(gc_on).lower()
     lines = ["[realtime]", f"gc_freeze = {on}", f"gc_collect_in_slack = {on}",
-             f"mlockall = {str(k >= 2).lower()}", f"sched_fifo_priority = {fifo_priority if k >= 3 else 0}",
-             f"cpu_affinity = {[cpu] if k >= 4 else []}", "worst_cycles = 10"]
+             f"mlockall = {str(mlock).lower()}", f"sched_fifo_priority = {fifo_priority if fifo else 0}",
+             f"cpu_affinity = {[cpu] if aff else []}", "worst_cycles = 10"]
     return "\n".join(lines) + "\n"
 
 
@@ -158,18 +172,54 @@ def run_set(name: str, seconds: float, cpu: int, fifo_priority: int, out: Path) 
     }
 
 
-def probe_cost_us(n: int = 20000) -> float:
-    """What host.realtime.CycleProbe adds to one cycle (woke + done), microseconds."""
+def probe_cost_us(batches: int = 20, n: int = 2000) -> float:
+    """What host.realtime.CycleProbe adds to one cycle (woke + done), microseconds: the best of
+    ``batches`` batches, so a batch this loaded machine pre-empted does not count."""
     from host.realtime import CycleProbe
 
     probe = CycleProbe(10)
-    t0 = time.perf_counter_ns()
-    for k in range(n):
-        probe.woke(k, 0)
-        probe.done(k)
-    dt = time.perf_counter_ns() - t0
+    best = math.inf
+    for _ in range(batches):
+        t0 = time.perf_counter_ns()
+        for k in range(n):
+            probe.woke(k, 0)
+            probe.done(1_000_000)  # a typical cycle: not among the worst (those add a row)
+        best = min(best, (time.perf_counter_ns() - t0) / n / 1e3)
     probe.close()
-    return dt / n / 1e3
+    return best
+
+
+def gc_pauses(repeat: int = 5) -> dict[str, float]:
+    """The collector's pause in a process holding what the host holds after start-up (numpy, scipy,
+    numba, cantools, the arm model, a controller on the figure-8), ms, best of ``repeat``: a full
+    collection (generation 2) and a young one (0), before and after ``gc.freeze()``. Why: a pause of
+    the unfrozen full collection is what lands in a cycle without ``gc_freeze``, whenever the
+    allocation count happens to cross generation 2's threshold there."""
+    import gc
+
+    from dbc.protocol import load_protocol
+    from host.config import HostConfig
+    from host.controller.core import Controller
+    from host.model.arm import load_arm
+    from host.tasks.spec import load_task
+
+    load_protocol()
+    ctl = Controller(load_arm("baseline"), load_task("figure8"), HostConfig().controller, 150.0)
+
+    def best(gen: int) -> float:
+        out = math.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter_ns()
+            gc.collect(gen)
+            out = min(out, (time.perf_counter_ns() - t0) / 1e6)
+        return round(out, 3)
+
+    figures = {"objects": len(gc.get_objects()), "full_ms": best(2), "young_ms": best(0)}
+    gc.freeze()
+    figures.update(frozen=gc.get_freeze_count(), full_frozen_ms=best(2), young_frozen_ms=best(0))
+    gc.unfreeze()
+    del ctl
+    return figures
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -184,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     for item in (s.strip() for s in args.sets.split(",") if s.strip()):
         name, _, secs = item.partition(":")
         sets.append((name, float(secs) if secs else args.seconds))
-    bad = [n for n, secs in sets if n not in SETS or secs <= 0]
+    bad = [n for n, secs in sets if n not in SETS + EXTRA_SETS or secs <= 0]
     if bad or args.seconds <= 0:
         print(f"host_jitter: unknown set(s) {bad} (of {', '.join(SETS)}) or --seconds <= 0", file=sys.stderr)
         return 2
@@ -196,8 +246,9 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
     probe_us = probe_cost_us()
-    (out / "host_jitter.json").write_text(json.dumps({"rows": rows, "probe_us_per_cycle": probe_us},
-                                                     indent=1), encoding="utf-8")
+    pauses = gc_pauses()
+    (out / "host_jitter.json").write_text(json.dumps({"rows": rows, "probe_us_per_cycle": probe_us,
+                                                      "gc_pauses": pauses}, indent=1), encoding="utf-8")
     print(f"\n{'set':9s} {'cycles':>7s} {'max':>8s} {'p99.9':>7s} {'p99':>6s} {'p50':>5s}  (compute us)  "
           f"{'late max':>8s} {'miss':>4s}  cycles with gc/minflt/majflt/nivcsw/off-cpu   load before/after")
     for r in rows:
@@ -208,6 +259,10 @@ def main(argv: list[str] | None = None) -> int:
               f"/{w.get('off_cpu', '-')}"
               f"   {r['load_before'][0]:.2f}/{r['load_after'][0]:.2f}")
     print(f"probe cost {probe_us:.2f} us per cycle (woke + done)")
+    print(f"collector pause with the host's start-up in memory ({pauses['objects']} objects): full "
+          f"{pauses['full_ms']:.2f} ms, young {pauses['young_ms']:.3f} ms; after gc.freeze() "
+          f"({pauses['frozen']} frozen) full {pauses['full_frozen_ms']:.3f} ms, young "
+          f"{pauses['young_frozen_ms']:.3f} ms")
     return 0
 
 

@@ -84,7 +84,7 @@ def _libc() -> ctypes.CDLL:
 
 
 def _status_kb(field: str) -> int | None:
-    """A ``/proc/self/status`` figure in kB (VmLck, VmRSS), None where there is no procfs."""
+    """A ``/proc/self/status`` figure in kB (VmLck, VmSize), None where there is no procfs."""
     try:
         with open("/proc/self/status", encoding="ascii") as fh:
             for line in fh:
@@ -141,10 +141,10 @@ class ProcessMeasures:
             return False
         if rc != 0:
             soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
-            rss = _status_kb("VmRSS")
+            mapped = _status_kb("VmSize")  # MCL_CURRENT locks every mapping, not only what is resident
             self.warnings.append(_warn(
                 f"mlockall = true not applied: {os.strerror(err)} (RLIMIT_MEMLOCK {_limit(soft)} bytes, "
-                f"resident {rss} kB; needs CAP_IPC_LOCK or LimitMEMLOCK=infinity); memory not locked"))
+                f"mapped {mapped} kB; needs CAP_IPC_LOCK or LimitMEMLOCK=infinity); memory not locked"))
             return False
         self._locked = True
         self.applied["locked_kb"] = _status_kb("VmLck")
