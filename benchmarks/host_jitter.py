@@ -19,7 +19,7 @@ first "lost" node); what runs each cycle is the deployed host. The sets are cumu
 * ``affinity``: + ``cpu_affinity = [--cpu]``;
 
 and ``fifo_only``: SCHED_FIFO alone, the collector left as CPython runs it (what the gc measures do
-once scheduling is out of the way).
+once scheduling is out of the way); ``recommended``: the gc defaults and SCHED_FIFO (docs/deploy.md).
 
 One JSON line per set: compute time (wake-up to send) max / p99.9 / p99 / p50 in us, lateness, deadline
 misses, the attribution counts of host.realtime (cycles with a collection, page faults, involuntary
@@ -49,7 +49,9 @@ from hil_tests.harness import prioritise
 
 ROOT = Path(__file__).resolve().parents[1]
 SETS = ("baseline", "gc", "mlock", "fifo", "affinity")  # cumulative
-EXTRA_SETS = ("fifo_only",)  # SCHED_FIFO without the gc measures: the collector's effect under SCHED_FIFO
+# fifo_only: SCHED_FIFO without the gc measures (the collector's effect under SCHED_FIFO); recommended:
+# the settings docs/deploy.md recommends (the gc defaults and SCHED_FIFO)
+EXTRA_SETS = ("fifo_only", "recommended")
 PERIOD_S = 12.0  # the shipped figure-8's loop
 # What the benchmark changes besides [realtime]: the run must go on through the stalls it measures (a
 # shared machine stalls a SCHED_OTHER host for 100 ms and more), so a "lost" node is held and restarted
@@ -69,10 +71,11 @@ timeout_s = 3600.0
 
 
 def realtime_table(name: str, cpu: int, fifo_priority: int) -> str:
-    """The ``[realtime]`` section of set ``name`` (cumulative, see the module doc; ``fifo_only``:
-    SCHED_FIFO alone, the collector as CPython runs it)."""
+    """The ``[realtime]`` section of set ``name`` (cumulative, see the module doc; ``EXTRA_SETS``)."""
     if name == "fifo_only":
         gc_on, mlock, fifo, aff = False, False, True, False
+    elif name == "recommended":
+        gc_on, mlock, fifo, aff = True, False, True, False
     else:
         k = SETS.index(name)
         gc_on, mlock, fifo, aff = k >= 1, k >= 2, k >= 3, k >= 4

@@ -294,6 +294,7 @@ class CycleProbe:
         self.with_gc = self.with_minflt = self.with_majflt = self.with_nivcsw = self.wait_nivcsw = 0
         self.with_off_cpu = 0
         self.gc_in_compute = 0
+        self.gc_in_compute_ns = self.gc_in_compute_max_ns = 0
         self.gc_outside = 0
         self.gc_outside_ns = 0
         self.minflt = self.majflt = self.nivcsw = 0
@@ -342,6 +343,8 @@ class CycleProbe:
         if self._gc_count:
             self.with_gc += 1
             self.gc_in_compute += self._gc_count
+            self.gc_in_compute_ns += self._gc_ns
+            self.gc_in_compute_max_ns = max(self.gc_in_compute_max_ns, self._gc_ns)
         if minflt:
             self.with_minflt += 1
             self.minflt += minflt
@@ -379,7 +382,10 @@ class CycleProbe:
                             "nivcsw": self.with_nivcsw, "nivcsw_while_waiting": self.wait_nivcsw,
                             "off_cpu": self.with_off_cpu},
             "off_cpu_threshold_us": OFF_CPU_NS / 1e3,
-            "totals": {"gc_in_compute": self.gc_in_compute, "gc_outside_compute": self.gc_outside,
+            "totals": {"gc_in_compute": self.gc_in_compute,
+                       "gc_in_compute_ms": round(self.gc_in_compute_ns / 1e6, 3),
+                       "gc_in_compute_max_ms": round(self.gc_in_compute_max_ns / 1e6, 3),
+                       "gc_outside_compute": self.gc_outside,
                        "gc_outside_compute_ms": round(self.gc_outside_ns / 1e6, 3), "minflt": self.minflt,
                        "majflt": self.majflt, "nivcsw": self.nivcsw},
             "worst_cycles": self.worst(),

@@ -5,7 +5,8 @@ would make a virtual-time run depend on how fast the machine is.
 
 The modules allowed a clock, and why: a bus driver (the AF_UNIX transport's own frame stamps and its
 peer discovery), the run folder's name and the trace header (when a run was recorded, for people), and
-the ``umarm perf`` benchmark (it measures CPU time), and the pose bridge (a separate program beside the
+the ``umarm perf`` benchmark (it measures CPU time), ``umarm host``'s real-time probe (collector pauses
+and thread CPU time, recorded, never deciding), and the pose bridge (a separate program beside the
 motion-capture SDK: its clock is the source clock of the datagrams it sends). CPU time of the controller
 step is measured only through a ``cpu_clock`` the caller hands to ``HostApp``.
 """
@@ -21,6 +22,9 @@ ALLOWED = {
     "runlog/run_folder.py": "the run folder is named after the UTC time it was made",
     "runlog/can_trace.py": "the ASC header names the wall-clock measurement start",
     "perf.py": "umarm perf measures CPU time",
+    "realtime.py": "umarm host's real-time measures: the probe times collector pauses and the loop thread's "
+                   "CPU time for summary.json only; what it decides (collect in the slack) reads the loop's "
+                   "clock through the scheduler",
     "pose_bridge.py": "a program of its own beside the mocap SDK, never in virtual time: its monotonic "
                       "clock stamps each sample (the datagrams' source clock) and notices a silent mocap",
 }

@@ -160,6 +160,7 @@ def test_the_probe_attributes_collections_and_page_faults_to_their_cycle() -> No
         probe.close()
     assert probe._on_gc not in gc.callbacks
     assert s["cycles"] == 3 and s["cycles_with"]["gc"] == 1 and s["totals"]["gc_outside_compute"] == 1
+    assert s["totals"]["gc_in_compute_ms"] == s["totals"]["gc_in_compute_max_ms"] > 0
     # 32 MiB: 8192 faults of 4 KiB pages, or 16 where transparent huge pages (2 MiB) back the block
     assert s["cycles_with"]["minflt"] >= 1 and s["totals"]["minflt"] >= 16
     first, second = s["worst_cycles"]
@@ -197,8 +198,14 @@ def test_refused_mlockall_and_sched_fifo_fall_back_with_a_warning() -> None:
     if os.geteuid() == 0:
         if shutil.which("setpriv") is None:
             pytest.skip("root without setpriv: cannot run an unprivileged child")
-        cmd = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", "--inh-caps=-all",
-               "--bounding-set=-all", *cmd]
+        drop = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", "--inh-caps=-all",
+                "--bounding-set=-all"]
+        probe = subprocess.run([*drop, sys.executable, "-c", "import host.realtime"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=60,
+                               env={**os.environ, "PYTHONPATH": str(ROOT)})
+        if probe.returncode != 0:  # the interpreter or the checkout is not readable by nobody here
+            pytest.skip(f"user nobody cannot run this interpreter: {probe.stderr.strip()[-200:]}")
+        cmd = [*drop, *cmd]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
