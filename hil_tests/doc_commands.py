@@ -2,9 +2,9 @@
 
 Why: a deployment guide whose command line or sample config has drifted from the program teaches the
 wrong thing at the worst moment (the first run on the real arm). A fenced block is found by the HTML
-comment on the line before it (``<!-- command: deploy-host -->``, ``<!-- toml: host-config -->``),
-which renders invisibly and survives edits around it; a marker that is missing or repeated is an
-error naming the document and the marker.
+comment on the line before it (``<!-- command: deploy-host -->``,
+``<!-- toml: host-config deploy-sample -->``), which renders invisibly and survives edits around it;
+a marker that is missing or repeated is an error naming the document and the marker.
 
 Only the transport and the paths are substituted (``substitute``), each against the value the doc is
 expected to show, so a doc that changes its bus or its config path fails here with that named instead of

@@ -119,7 +119,7 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
 
     # The sample host.toml of section 3, through the host's own reader (a ConfigError names the field).
     config = run_dir / "host.toml"
-    config.write_text(marked_block(DEPLOY_MD, "toml: host-config"), encoding="utf-8")
+    config.write_text(marked_block(DEPLOY_MD, "toml: host-config deploy-sample"), encoding="utf-8")
     cfg = load_host_config(config)
     port = t.pose_port(DOC_POSE_PORT)
     pose = (pose_url(DOC_POSE_PORT), pose_url(port))

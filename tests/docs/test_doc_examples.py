@@ -25,7 +25,9 @@ from node_emulator.config import load_config
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-BLOCK = re.compile(r"(?:<!--\s*toml:\s*(?P<kind>[\w-]+)\s*-->\s*\n)?```toml\n(?P<body>.*?)```", re.S)
+# <!-- toml: KIND [NAME] -->: NAME tells one sample of a kind apart for a test that runs it (deploy-sample)
+BLOCK = re.compile(r"(?:<!--\s*toml:\s*(?P<kind>[\w-]+)(?:\s+[\w-]+)?\s*-->\s*\n)?```toml\n(?P<body>.*?)```",
+                   re.S)
 
 def _campaign(path: Path) -> object:
     """A campaign sample names its scenarios as a file in bench/campaigns/ does (../scenarios/...)."""
