@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from bench.scenario import Scenario
+from dbc.names import CONTROL_RATE_HZ
 from host.config import HostConfig, parse_host_config
 from host.fields import Fields
 from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
@@ -64,7 +65,7 @@ class HilCase:
     duration_s: float | None = None
     linger_s: float = 1.0
     arm: str = "baseline"
-    rate_hz: float = 150.0
+    rate_hz: float = CONTROL_RATE_HZ
     host_config: HostConfig = field(default_factory=HostConfig)
     expect: dict[str, Any] = field(default_factory=dict)
     detect_fault: int = 0
@@ -126,7 +127,7 @@ def parse_case(sc: Scenario, source: str) -> HilCase:
     linger = hil.number("linger_s", default=1.0, lo=0.0, hi=10.0)
     return HilCase(task=task, duration_s=duration, linger_s=linger,
                    arm=hil.string("arm", default="baseline"),
-                   rate_hz=hil.number("rate_hz", default=150.0, lo=0.0, hi=1000.0, lo_open=True),
+                   rate_hz=hil.number("rate_hz", default=CONTROL_RATE_HZ, lo=0.0, hi=1000.0, lo_open=True),
                    host_config=host_cfg, expect={**ALWAYS, **expect}, detect_fault=detect_fault)
 
 

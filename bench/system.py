@@ -51,6 +51,7 @@ from typing import Any
 from bench.node_coupling import node_config_for_arm
 from bench.runner import BenchRunner, EmulatedArm
 from bench.scenario import HOST, Scenario, load_scenario
+from dbc.names import CONTROL_RATE_HZ
 from dbc.protocol import load_protocol
 from host.app import HostApp
 from host.can_io import open_bus
@@ -244,7 +245,7 @@ def run_system(
     arm: ArmModel | str | Path,
     task: Task | str | Path,
     out_dir: str | Path | None = None,
-    rate_hz: float = 150.0,
+    rate_hz: float = CONTROL_RATE_HZ,
     scenario: Scenario | str | Path | None = None,
     progress: Progress | None = None,
     host_config: HostConfig | None = None,

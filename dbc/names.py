@@ -1,80 +1,37 @@
 """Names and numbers of the protocol that code needs symbolically (docs/CONVENTIONS.md, CAN table).
 
-The DBC is the source of truth; these enums exist so code can say ``NodeState.SAFE`` instead of ``3``.
-``dbc.schema`` checks at load time that the DBC's value tables agree with them, so a renumbered DBC fails
-at start instead of silently confusing states.
+The protocol table (:mod:`dbc.table`) is where they are written; this module is what code imports, so it
+can say ``NodeState.SAFE`` instead of ``3`` and ``status_name(7)`` instead of spelling a message name.
+``dbc.schema`` checks at load time that the DBC's value tables agree with the enums, so a renumbered DBC
+fails at start instead of silently confusing states.
 """
 
 from __future__ import annotations
 
-from enum import IntEnum, IntFlag
+from dbc.table import (
+    BITRATE,
+    CONTROL_RATE_HZ,
+    ESTOP,
+    N_NODES,
+    N_TARGET_FRAMES,
+    NMT,
+    PRESSURE_MAX_KPA,
+    SYNC,
+    TARGET_SIGNALS,
+    TARGETS_PER_FRAME,
+    EmcyErrorCode,
+    EstopReason,
+    FaultFlag,
+    NmtCommand,
+    NodeState,
+)
 
-N_NODES = 24
-N_TARGET_FRAMES = 5
-TARGETS_PER_FRAME = 5
-TARGET_SIGNALS: tuple[str, ...] = ("target_a", "target_b", "target_c", "target_d", "target_e")
-
-ESTOP = "HOST_ESTOP"
-NMT = "HOST_NMT"
-SYNC = "HOST_SYNC"
-
-
-class NodeState(IntEnum):
-    """CANopen-like node state (value table ``NodeState``)."""
-
-    BOOT = 0
-    PRE_OPERATIONAL = 1
-    OPERATIONAL = 2
-    SAFE = 3
-    FAULT = 4
-
-
-class NmtCommand(IntEnum):
-    """HOST_NMT ``command`` (value table ``NmtCommand``); ``node_id`` 0 addresses every node."""
-
-    START = 1
-    STOP = 2
-    RESET = 3
-    ENTER_SAFE = 4
-
-
-class EstopReason(IntEnum):
-    """HOST_ESTOP ``reason`` (value table ``EstopReason``)."""
-
-    UNSPECIFIED = 0
-    OPERATOR = 1
-    SUPERVISION = 2
-    HOST_FAULT = 3
-    COMM_LOSS = 4
-
-
-class EmcyErrorCode(IntEnum):
-    """NODE_EMCY_nn ``error_code`` (value table ``EmcyErrorCode``): the fault that just appeared."""
-
-    NO_ERROR = 0
-    OVERPRESSURE = 1
-    SENSOR_FAULT = 2
-    WATCHDOG_HOLD = 3
-    WATCHDOG_SAFE = 4
-    VALVE_FAULT = 5
-    SUPPLY_LOW = 6
-    E2E_ERRORS = 7
-    TARGET_CLAMPED = 8
-    INTERNAL = 9
-
-
-class FaultFlag(IntFlag):
-    """Bits of ``fault_flags`` (heartbeat and EMCY); the status frame only carries ``fault`` = any set."""
-
-    OVERPRESSURE = 1 << 0
-    SENSOR_FAULT = 1 << 1
-    WATCHDOG_HOLD = 1 << 2
-    WATCHDOG_SAFE = 1 << 3
-    VALVE_FAULT = 1 << 4
-    SUPPLY_LOW = 1 << 5
-    E2E_ERRORS = 1 << 6
-    TARGET_CLAMPED = 1 << 7
-
+__all__ = [
+    "BITRATE", "CONTROL_RATE_HZ", "ESTOP", "NMT", "N_NODES", "N_TARGET_FRAMES", "PRESSURE_MAX_KPA", "SYNC",
+    "TARGETS_PER_FRAME", "TARGET_SIGNALS", "EmcyErrorCode", "EstopReason", "FaultFlag", "NmtCommand",
+    "NodeState", "describe_flags", "emcy_code_name", "emcy_name", "fault_names", "heartbeat_name",
+    "muscle_slot", "node_of_muscle", "slot_muscle", "split_name", "status_name", "targets_name",
+]
 
 
 def fault_names(flags: int) -> list[str]:
@@ -96,17 +53,6 @@ def emcy_code_name(code: int) -> str:
         return EmcyErrorCode(int(code)).name
     except ValueError:
         return f"UNKNOWN({int(code)})"
-
-# The value tables the DBC must carry, signal by signal (checked by dbc.schema).
-# Keyed by (message kind, signal), the kind being the name without its _nn / _k suffix.
-ENUM_SIGNALS: dict[tuple[str, str], type[IntEnum]] = {
-    ("HOST_ESTOP", "reason"): EstopReason,
-    ("HOST_NMT", "command"): NmtCommand,
-    ("NODE_EMCY", "error_code"): EmcyErrorCode,
-    ("NODE_STATUS", "state"): NodeState,
-    ("NODE_HEARTBEAT", "state"): NodeState,
-}
-
 
 def _check_node(nn: int) -> int:
     if not 1 <= int(nn) <= N_NODES:

@@ -32,6 +32,7 @@ from dbc import e2e
 from dbc.names import N_NODES, N_TARGET_FRAMES, TARGET_SIGNALS, TARGETS_PER_FRAME, split_name, targets_name
 from dbc.receiver import REASONS, DecodedFrame, FrameCheck, FrameChecker, Receiver
 from dbc.schema import validate
+from dbc.table import BITRATE, CONTROL_RATE_HZ
 from umarm_errors import ConfigError, UmarmError
 
 DEFAULT_DBC = Path(__file__).resolve().with_name("umarm.dbc")
@@ -247,11 +248,11 @@ class Protocol:
         self._by_id = {m.frame_id: m for m in db.messages}
         self.crc_index: dict[str, int] = {m.name: _crc_byte_index(m, path) for m in db.messages}
         attrs = db.dbc.attributes if db.dbc is not None else {}
-        self.bitrate = int(attrs["Baudrate"].value) if "Baudrate" in attrs else 1_000_000
+        self.bitrate = int(attrs["Baudrate"].value) if "Baudrate" in attrs else BITRATE
         self.control_rate_hz = (
-            float(attrs["UmarmControlRateHz"].value) if "UmarmControlRateHz" in attrs else 150.0
+            float(attrs["UmarmControlRateHz"].value) if "UmarmControlRateHz" in attrs else CONTROL_RATE_HZ
         )
-        # E2E state machine limit shared by every receiver of node frames (tools/gen_dbc.py says why it
+        # E2E state machine limit shared by every receiver of node frames (dbc/table.py says why it
         # is the protocol's): CRC failures per node before that node counts as faulted.
         self.e2e_max_crc_errors_per_node = self._network_int(attrs, "E2EMaxCrcErrorsPerNode")
         # The stateless receive checks, built once and shared by every Receiver of this protocol.

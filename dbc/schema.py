@@ -12,36 +12,18 @@ from pathlib import Path
 
 import cantools
 
-from dbc.names import (
-    ENUM_SIGNALS,
-    N_NODES,
-    N_TARGET_FRAMES,
-    TARGET_SIGNALS,
-    emcy_name,
-    heartbeat_name,
-    split_name,
-    status_name,
-    targets_name,
-)
+from dbc.table import VALUE_TABLES, messages
 from umarm_errors import ConfigError
-
-E2E_SIGNALS: dict[str, int] = {"crc": 8, "alive": 4}
 
 
 def required_messages() -> dict[str, tuple[int, dict[str, int]]]:
-    """Message name -> (DLC, {signal: bit length}) for every message the code uses (E2E included)."""
-    req: dict[str, tuple[int, dict[str, int]]] = {
-        "HOST_ESTOP": (2, {"reason": 4}),
-        "HOST_NMT": (3, {"command": 3, "node_id": 5}),
-        "HOST_SYNC": (8, {"cycle": 16, "host_time_us": 32}),
-    }
-    for k in range(1, N_TARGET_FRAMES + 1):
-        req[targets_name(k)] = (8, dict.fromkeys(TARGET_SIGNALS, 10))
-    for nn in range(1, N_NODES + 1):
-        req[emcy_name(nn)] = (4, {"error_code": 8, "fault_flags": 8})
-        req[status_name(nn)] = (4, {"pressure": 10, "valve_cmd": 6, "state": 3, "fault": 1})
-        req[heartbeat_name(nn)] = (3, {"state": 3, "fault_flags": 8})
-    return {name: (dlc, {**E2E_SIGNALS, **sigs}) for name, (dlc, sigs) in req.items()}
+    """Message name -> (DLC, {signal: bit length}) for every message of the protocol table (E2E included)."""
+    return {m.name: (m.dlc, {s.name: s.length for s in m.e2e + m.signals}) for m in messages()}
+
+
+def _value_tables() -> dict[str, dict[str, type]]:
+    """Message name -> {signal: enum} for every signal the table gives a value table."""
+    return {m.name: {s.name: VALUE_TABLES[s.choices] for s in m.signals if s.choices} for m in messages()}
 
 
 def validate(db: cantools.database.can.Database, path: Path | str) -> None:
@@ -53,6 +35,7 @@ def validate(db: cantools.database.can.Database, path: Path | str) -> None:
         if m.frame_id in seen_ids:
             problems.append(f"frame ID 0x{m.frame_id:03X} used by both {seen_ids[m.frame_id]} and {m.name}")
         seen_ids[m.frame_id] = m.name
+    enums = _value_tables()
     for name, (dlc, signals) in required_messages().items():
         msg = by_name.get(name)
         if msg is None:
@@ -71,9 +54,8 @@ def validate(db: cantools.database.can.Database, path: Path | str) -> None:
                 problems.append(f"signal {name}.{sig} is missing (expected {bits} bit)")
             elif s.length != bits:
                 problems.append(f"signal {name}.{sig} is {s.length} bit; expected {bits} bit")
-        kind, _ = split_name(name)
-        for (ekind, sig), enum in ENUM_SIGNALS.items():
-            if ekind != kind or sig not in present:
+        for sig, enum in enums[name].items():
+            if sig not in present:
                 continue
             choices = present[sig].choices or {}
             for member in enum:

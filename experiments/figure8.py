@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from dbc.names import CONTROL_RATE_HZ
 from experiments.global_compliance import GlobalDeCompliance
 from experiments.ic_solvers import SolverConfig
 from host.config import HostConfig
@@ -116,7 +117,7 @@ class MethodRun:
 
 
 def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: Progress | None = None,
-               solver: SolverConfig | None = None, rate_hz: float = 150.0,
+               solver: SolverConfig | None = None, rate_hz: float = CONTROL_RATE_HZ,
                clock: str = "realtime", mode: str = "umarm",
                mismatch: PlantMismatch | None = None) -> MethodRun:
     """One whole-system run of ``task`` with the given compliance update; run folder ``run_dir``.

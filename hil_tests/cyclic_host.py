@@ -14,13 +14,13 @@ import numpy as np
 
 from bench.node_coupling import CyclicTargets
 from bench.traces import host_ids
-from dbc.names import NodeState
+from dbc.names import CONTROL_RATE_HZ, NodeState
 from dbc.protocol import load_protocol
 from host.can_io import open_bus
 
 
 def run(interface: str, channel: str, seconds: float, pressure_kpa: float = 100.0,
-        rate_hz: float = 150.0) -> dict:
+        rate_hz: float = CONTROL_RATE_HZ) -> dict:
     """Drive the bus for ``seconds``; per-node status counts, last states and pressures, rejections."""
     proto = load_protocol()
     cyclic = CyclicTargets(proto, rate_hz=rate_hz)  # SYNC + targets, START while nodes are not up

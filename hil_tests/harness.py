@@ -41,11 +41,12 @@ from typing import Any
 
 import can
 
+from dbc.names import CONTROL_RATE_HZ
 from hil_tests.netns import GROUP, PrivateNetwork
 from host.runlog.summary import write_summary
 
 BENCH_READY = "umarm bench: running on"
-HIL_RATE_HZ = 150.0  # the deployed control rate
+HIL_RATE_HZ = CONTROL_RATE_HZ  # the deployed control rate (the DBC's UmarmControlRateHz)
 HIL_NICE = -10  # fallback priority of host and bench where real-time scheduling is not permitted
 HIL_RT_PRIORITY = 1  # SCHED_RR priority (the lowest real-time one) of host and bench, when permitted
 

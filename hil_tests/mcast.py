@@ -17,10 +17,10 @@ import time
 
 import can
 
-from dbc.names import heartbeat_name, status_name
+from dbc.names import CONTROL_RATE_HZ, heartbeat_name, status_name
 from dbc.protocol import load_protocol
 
-PERIOD_S = 1.0 / 150.0
+PERIOD_S = 1.0 / CONTROL_RATE_HZ
 
 
 def open_bus(channel: str, port: int) -> can.BusABC:

@@ -34,7 +34,7 @@ from typing import Any, cast
 import can
 import numpy as np
 
-from dbc.names import N_NODES, NmtCommand, NodeState, fault_names
+from dbc.names import CONTROL_RATE_HZ, N_NODES, NmtCommand, NodeState, fault_names
 from dbc.protocol import Protocol
 from host.can_io import TxRx
 from host.commission_checks import (
@@ -62,7 +62,7 @@ class CommissionConfig:
     nodes: tuple[int, ...] = tuple(range(1, N_NODES + 1))
     max_kpa: float = 40.0
     base_fraction: float = 0.75  # pretension = base_fraction * max_kpa
-    rate_hz: float = 150.0
+    rate_hz: float = CONTROL_RATE_HZ
     listen_s: float = 0.3
     start_timeout_s: float = 1.0
     vent_s: float = 0.1

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from dbc.names import CONTROL_RATE_HZ
 from host.controller.config import ControllerConfig
 from host.controller.core import Controller, Measurement, StepOutput
 from host.metrics import RunMetrics
@@ -58,7 +59,7 @@ def run_quasi_static(
     task: Task,
     seconds: float | None = None,
     cfg: ControllerConfig | None = None,
-    rate_hz: float = 150.0,
+    rate_hz: float = CONTROL_RATE_HZ,
     tau_s: float = 0.05,
 ) -> LockstepResult:
     ctl = Controller(arm, task, cfg or ControllerConfig(), rate_hz)

@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from dbc.names import CONTROL_RATE_HZ
 from host.controller import compiled
 from host.controller.config import ControllerConfig
 from host.controller.core import Controller, Measurement
@@ -42,7 +43,7 @@ def _pct(a: list[float], q: float) -> float:
 
 
 def measure(
-    arm: ArmModel, iterations: int = 3000, rate_hz: float = 150.0, warmup: int = 100
+    arm: ArmModel, iterations: int = 3000, rate_hz: float = CONTROL_RATE_HZ, warmup: int = 100
 ) -> dict[str, object]:
     task = load_task("figure8")
     cfg = ControllerConfig()

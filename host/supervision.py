@@ -14,7 +14,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dbc.names import N_NODES, EstopReason, FaultFlag, NodeState, describe_flags, emcy_code_name, fault_names
+from dbc.names import (
+    CONTROL_RATE_HZ,
+    N_NODES,
+    EstopReason,
+    FaultFlag,
+    NodeState,
+    describe_flags,
+    emcy_code_name,
+    fault_names,
+)
 
 POLICIES = ("hold-others", "go-safe")
 
@@ -66,7 +75,7 @@ class Verdict:
 class NodeSupervisor:
     """Per-node counters as arrays indexed by node number - 1 (= muscle index)."""
 
-    def __init__(self, config: SupervisionConfig, period_s: float = 1.0 / 150.0,
+    def __init__(self, config: SupervisionConfig, period_s: float = 1.0 / CONTROL_RATE_HZ,
                  max_crc_errors: int | None = None) -> None:
         """``max_crc_errors``: CRC failures from one node, cumulative, at which it counts as faulted: the
         DBC's ``E2EMaxCrcErrorsPerNode`` (None: from the packaged DBC), a protocol limit, not a host

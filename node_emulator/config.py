@@ -10,88 +10,113 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dbc.names import N_NODES, PRESSURE_MAX_KPA
 from umarm_errors import ConfigError
 
 DEFAULT_PATH = Path(__file__).with_name("node_params.toml")
 
 
-@dataclass(frozen=True)
+def _read_packaged() -> dict[str, Any]:
+    with DEFAULT_PATH.open("rb") as fh:
+        return tomllib.load(fh)
+
+
+_PACKAGED = _read_packaged()
+
+
+def _packaged(section: str) -> Callable[[type], type]:
+    """A frozen dataclass whose field defaults are ``[section]`` of the packaged ``node_params.toml``.
+
+    Why: the file is the one place every node number is written; the classes name the fields and their
+    types, and take their values from the file instead of repeating each one as a literal (a user file
+    that leaves a field out gets the packaged value, as before)."""
+    def wrap(cls: type) -> type:
+        values = _PACKAGED[section]
+        for name in cls.__annotations__:
+            value = values[name]
+            setattr(cls, name, tuple(value) if isinstance(value, list) else value)
+        return dataclass(frozen=True)(cls)
+
+    return wrap
+
+
+@_packaged("supply")
 class SupplyParams:
-    pressure_kpa: float = 600.0
-    atmosphere_kpa_abs: float = 101.325
-    temperature_k: float = 293.15
+    pressure_kpa: float
+    atmosphere_kpa_abs: float
+    temperature_k: float
 
 
-@dataclass(frozen=True)
+@_packaged("clock")
 class ClockParams:
-    regulator_hz: float = 1000.0
-    drift_ppm_sigma: float = 50.0
-    seed: int = 11
+    regulator_hz: float
+    drift_ppm_sigma: float
+    seed: int
 
 
-@dataclass(frozen=True)
+@_packaged("boot")
 class BootParams:
-    duration_s: float = 0.05
+    duration_s: float
 
 
-@dataclass(frozen=True)
+@_packaged("heartbeat")
 class HeartbeatParams:
-    period_s: float = 0.1
+    period_s: float
 
 
-@dataclass(frozen=True)
+@_packaged("sync")
 class SyncParams:
     # HOST_SYNC this many of its periods overdue: the node sends its status anyway, once (0 = never)
-    status_fallback_after_periods: float = 1.5
+    status_fallback_after_periods: float
 
 
-@dataclass(frozen=True)
+@_packaged("watchdog")
 class WatchdogParams:
-    hold_after_s: float = 0.05
-    safe_after_s: float = 0.5
-    safe_pressure_kpa: float = 0.0
+    hold_after_s: float
+    safe_after_s: float
+    safe_pressure_kpa: float
 
 
-@dataclass(frozen=True)
+@_packaged("limits")
 class LimitParams:
-    min_kpa: float = 0.0
-    max_kpa: float = 400.0
-    overpressure_kpa: float = 450.0
-    overpressure_after_s: float = 0.02
+    min_kpa: float
+    max_kpa: float
+    overpressure_kpa: float
+    overpressure_after_s: float
 
 
-@dataclass(frozen=True)
+@_packaged("faults")
 class FaultParams:
-    sensor_fault_after_s: float = 0.003
-    supply_low_after_s: float = 0.5
-    supply_low_error_kpa: float = 10.0
-    valve_mismatch: float = 0.3
-    valve_fault_after_s: float = 0.02
-    e2e_clear_after_s: float = 1.0
+    sensor_fault_after_s: float
+    supply_low_after_s: float
+    supply_low_error_kpa: float
+    valve_mismatch: float
+    valve_fault_after_s: float
+    e2e_clear_after_s: float
 
 
-@dataclass(frozen=True)
+@_packaged("sensor")
 class SensorParams:
-    full_scale_kpa: float = 1000.0
-    adc_bits: int = 12
-    noise_kpa: float = 0.15
-    offset_sigma_kpa: float = 0.2
-    rail_low_fraction: float = 0.05
-    rail_high_fraction: float = 0.95
-    seed: int = 23
+    full_scale_kpa: float
+    adc_bits: int
+    noise_kpa: float
+    offset_sigma_kpa: float
+    rail_low_fraction: float
+    rail_high_fraction: float
+    seed: int
 
 
-@dataclass(frozen=True)
+@_packaged("chamber")
 class ChamberParams:
-    arm: str = "baseline"
-    default_volume_ml: float = 100.0
+    arm: str
+    default_volume_ml: float
 
 
 @dataclass(frozen=True)
@@ -110,10 +135,10 @@ class VariantParams:
     max_gain_boost: float
 
 
-@dataclass(frozen=True)
+@_packaged("nodes")
 class NodesParams:
-    count: int = 24
-    high_flow: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)
+    count: int
+    high_flow: tuple[int, ...]
 
 
 @dataclass(frozen=True)
@@ -341,7 +366,8 @@ def _validate(cfg: NodeConfig) -> None:
     lim = cfg.limits
     r(s, 0 <= lim.min_kpa < lim.max_kpa, "limits", "min_kpa", lim.min_kpa,
       f"0 <= min_kpa < max_kpa ({lim.max_kpa})")
-    r(s, lim.max_kpa <= 511.5, "limits", "max_kpa", lim.max_kpa, "<= 511.5 kPa (the bus target range)")
+    r(s, lim.max_kpa <= PRESSURE_MAX_KPA, "limits", "max_kpa", lim.max_kpa,
+      f"<= {PRESSURE_MAX_KPA:g} kPa (the bus target range)")
     r(s, lim.max_kpa < cfg.supply.pressure_kpa, "limits", "max_kpa", lim.max_kpa,
       f"< the supply pressure ({cfg.supply.pressure_kpa} kPa)")
     r(s, lim.overpressure_kpa > lim.max_kpa, "limits", "overpressure_kpa", lim.overpressure_kpa,
@@ -361,7 +387,7 @@ def _validate(cfg: NodeConfig) -> None:
     r(s, cfg.chamber.default_volume_ml > 0, "chamber", "default_volume_ml", cfg.chamber.default_volume_ml,
       "> 0 ml")
     n = cfg.nodes
-    r(s, n.count == 24, "nodes", "count", n.count, "24 (one node per muscle)")
+    r(s, n.count == N_NODES, "nodes", "count", n.count, f"{N_NODES} (one node per muscle)")
     r(s, all(1 <= k <= n.count for k in n.high_flow) and len(set(n.high_flow)) == len(n.high_flow),
       "nodes", "high_flow", list(n.high_flow), f"distinct node numbers 1..{n.count}")
     for vname in ("standard", "high_flow"):
@@ -388,8 +414,8 @@ def _validate_node_limits(cfg: NodeConfig, pairs: tuple[tuple[float, float], ...
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
             raise ConfigError(f"{src}: {lo_name} = {lo} kPa, {hi_name} = {hi} kPa {node}: "
                               f"expected 0 <= min < max")
-        if hi > 511.5:
-            raise ConfigError(f"{src}: {hi_name} = {hi} kPa {node}: expected <= 511.5 kPa "
+        if hi > PRESSURE_MAX_KPA:
+            raise ConfigError(f"{src}: {hi_name} = {hi} kPa {node}: expected <= {PRESSURE_MAX_KPA:g} kPa "
                               f"(the bus target range)")
         if hi >= supply:
             raise ConfigError(f"{src}: {hi_name} = {hi} kPa {node}: expected < {cfg.source}: "

@@ -27,6 +27,7 @@ import can
 from dbc.names import (
     ESTOP,
     NMT,
+    PRESSURE_MAX_KPA,
     SYNC,
     EmcyErrorCode,
     FaultFlag,
@@ -85,7 +86,7 @@ class NodeFirmware:
             proto.message(name(nn)).frame_id for name in (status_name, heartbeat_name, emcy_name))
         self._new_comms()
         pressure = proto.message(status_name(nn)).get_signal_by_name("pressure")
-        self._status_max_kpa = float(pressure.maximum) if pressure.maximum is not None else 511.5
+        self._status_max_kpa = float(pressure.maximum) if pressure.maximum is not None else PRESSURE_MAX_KPA
         # the EMCY inhibit time the bus budget assumes (the DBC's GenMsgDelayTime); 0 if it gives none
         self.emcy_inhibit_s = proto.min_interval_s(emcy_name(nn)) or 0.0
         self.sent: dict[str, int] = {"status": 0, "heartbeat": 0, "emcy": 0, "status_fallback": 0}

@@ -16,6 +16,7 @@ import sys
 import cantools
 
 from dbc.protocol import load_dbc
+from dbc.table import BITRATE, CONTROL_RATE_HZ
 from tools.argtypes import non_negative_float, positive_float
 from tools.bus_budget import BudgetResult, Frame, analyse, highest_feasible_rate
 from umarm_errors import ConfigError, UmarmError
@@ -118,9 +119,9 @@ def run(args: argparse.Namespace) -> int:
     path = str(args.dbc or "dbc/umarm.dbc")
     attrs = db.dbc.attributes if db.dbc is not None else {}
     bitrate = args.bitrate if args.bitrate is not None else (
-        float(attrs["Baudrate"].value) if "Baudrate" in attrs else 1e6)
+        float(attrs["Baudrate"].value) if "Baudrate" in attrs else float(BITRATE))
     rate = args.rate_hz if args.rate_hz is not None else (
-        float(attrs["UmarmControlRateHz"].value) if "UmarmControlRateHz" in attrs else 150.0)
+        float(attrs["UmarmControlRateHz"].value) if "UmarmControlRateHz" in attrs else CONTROL_RATE_HZ)
     if not bitrate > 0:
         raise UmarmError(f"--bitrate must be > 0 bit/s, got {bitrate}")
     if not rate > 0:

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from dbc.table import CONTROL_RATE_HZ
 from experiments.figure8 import (
     METHODS,
     MethodRun,
@@ -35,7 +36,7 @@ from tools.plotting import add_plot_option, plot_folder, save_figure
 from umarm_errors import UmarmError
 
 GOALS = {"iterative_position_rmse_mm_max": 35.0, "iterative_compliance_error_max": 0.064,
-         "iterative_updates_per_cycle_min": 1.0, "loop_rate_hz_min": 0.95 * 150.0}
+         "iterative_updates_per_cycle_min": 1.0, "loop_rate_hz_min": 0.95 * CONTROL_RATE_HZ}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -30,8 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rate-hz",
         type=positive_float,
-        default=150.0,
-        help=f"control rate, up to {MAX_RATE_HZ:g} Hz (default 150)",
+        # the default is read from the DBC after it is loaded (not here: --help must not parse it)
+        help=f"control rate, up to {MAX_RATE_HZ:g} Hz (default: the DBC's UmarmControlRateHz)",
     )
     p.add_argument("--out", help="run folder (default runs/host-YYYYmmdd-HHMMSS)")
     p.add_argument("--dbc", help="DBC file (default: the packaged dbc/umarm.dbc)")
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from tools.result_lines import figure_lines, verdict
     from umarm_errors import UmarmError
 
-    if not (0.0 < args.rate_hz <= MAX_RATE_HZ):
+    if args.rate_hz is not None and not (0.0 < args.rate_hz <= MAX_RATE_HZ):
         raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
     if args.duration is not None and args.duration <= 0:
         raise UmarmError(f"--duration {args.duration:g}: expected a positive number of seconds")
@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
             raise UmarmError(f"missing {', '.join(missing)} (only --listen-only runs without them)")
     cfg = load_host_config(args.config)
     proto = load_protocol(args.dbc)
+    rate_hz = proto.control_rate_hz if args.rate_hz is None else args.rate_hz
     arm = load_arm(args.arm or "baseline")
     task = (
         load_task(args.task)
@@ -91,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
             bus,
             proto,
             pose,
-            args.rate_hz,
+            rate_hz,
             folder,
             listen_only=args.listen_only,
             duration_s=args.duration,
@@ -99,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
             on_cycle=None if bar is None else progress,
         )
         print(f"umarm host: {'listening on' if args.listen_only else 'task ' + repr(task.name) + ' on'} "
-              f"{args.bus} at {args.rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
+              f"{args.bus} at {rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
         try:
             code = app.run()
         finally:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from dbc.table import CONTROL_RATE_HZ
 from tools.argtypes import positive_float, positive_int
 
 
@@ -16,7 +17,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", default="baseline", help="arm morphology (built-in name or TOML path)")
     p.add_argument("--iterations", type=positive_int, default=3000,
                    help="controller steps to time (default 3000)")
-    p.add_argument("--rate-hz", type=positive_float, default=150.0)
+    p.add_argument("--rate-hz", type=positive_float, default=CONTROL_RATE_HZ,
+                   help="control rate (default: the DBC's UmarmControlRateHz, %(default)g Hz)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--lockstep",

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from dbc.names import PRESSURE_MAX_KPA
 from host.controller.dual_loop import DualLoopGains
 from host.controller.ic import IcConfig
 from host.controller.ik import IkConfig
@@ -20,7 +21,7 @@ from host.fields import Fields
 if TYPE_CHECKING:
     from host.controller.reference_model import ReferenceState
 
-PROTOCOL_MAX_KPA = 511.5  # HOST_TARGETS signal range
+PROTOCOL_MAX_KPA = PRESSURE_MAX_KPA  # HOST_TARGETS signal range (the protocol table)
 
 
 class ComplianceUpdate(Protocol):

@@ -132,3 +132,22 @@ def test_units_and_value_tables_present(proto) -> None:
     nmt = proto.message("HOST_NMT").get_signal_by_name("command")
     assert {str(v) for v in nmt.choices.values()} == {"START", "STOP", "RESET", "ENTER_SAFE"}
     assert proto.message("HOST_TARGETS_3").get_signal_by_name("target_c").unit == "kPa"
+
+
+def test_emcy_codes_are_the_fault_bits_plus_one() -> None:
+    """docs/CONVENTIONS.md: EmcyErrorCode 1..8 = fault flag bit 0..7 + 1, by the same names (the table
+    writes both enums; node_emulator.firmware maps a bit to its code by name)."""
+    from dbc.names import EmcyErrorCode, FaultFlag
+
+    for f in FaultFlag:
+        assert EmcyErrorCode[str(f.name)] == int(f).bit_length()
+
+
+def test_the_constants_code_imports_are_the_dbc_s(proto) -> None:
+    """The control rate, bitrate and bus pressure range that configs and defaults import from the table
+    are the loaded DBC's (the DBC itself is the table's rendering: the first test of this file)."""
+    from dbc.names import BITRATE, CONTROL_RATE_HZ, PRESSURE_MAX_KPA
+
+    assert proto.control_rate_hz == CONTROL_RATE_HZ and proto.bitrate == BITRATE
+    for name, sig in (("HOST_TARGETS_1", "target_a"), ("NODE_STATUS_01", "pressure")):
+        assert proto.message(name).get_signal_by_name(sig).maximum == PRESSURE_MAX_KPA
