@@ -47,8 +47,8 @@ import numpy as np
 from bench.scenario import Scenario
 from dbc.names import CONTROL_RATE_HZ
 from host.config import HostConfig, parse_host_config
-from host.fields import Fields
 from host.tasks.spec import Task, load_task, parse_task, resolve_task_path
+from umarm_config import Fields
 from umarm_errors import ConfigError
 
 KEYS = ("exit_code", "stop_cause", "estop_reason", "rate_hz", "cycles", "deadline_misses", "loop_rate_hz",

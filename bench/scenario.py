@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import fnmatch
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +43,7 @@ from typing import Any
 from bench.wire import STUFFING_MODES
 from dbc.names import N_NODES
 from plant.mismatch import PlantMismatch, parse_mismatch
+from umarm_config import Fields, is_finite_number, read_toml
 from umarm_errors import ConfigError
 
 DIRECTIONS = ("both", "host_to_nodes", "nodes_to_host")
@@ -215,14 +215,13 @@ _COMMON_KEYS = {"type", "start_s", "duration_s", "nodes", "messages", "direction
 
 
 class _Checker:
-    """Builds ConfigErrors that all name the file and the field the same way."""
+    """Builds ConfigErrors that all name the file and the field the same way (umarm_config's wording,
+    "file: faults[0].start_s = -1.0: expected a start time >= 0 s")."""
 
     def __init__(self, source: str, message_names: tuple[str, ...]) -> None:
         self.source = source
         self.message_names = message_names
-
-    def fail(self, where: str, value: Any, expected: str) -> ConfigError:
-        return ConfigError(f"{self.source}: {where} = {value!r}: expected {expected}")
+        self.fail = Fields({}, source, sep=": expected").fail
 
     def table(self, where: str, value: Any) -> dict[str, Any]:
         if not isinstance(value, dict):
@@ -239,8 +238,7 @@ class _Checker:
         if isinstance(value, bool) or not isinstance(value, int | float) or (kind is int and
                                                                                not isinstance(value, int)):
             raise self.fail(where, value, "an integer" if kind is int else "a number")
-        finite = abs(value) <= 1e308 if isinstance(value, int) else math.isfinite(value)  # ints: any size
-        if not finite:
+        if not is_finite_number(value):
             raise self.fail(where, value, "a finite number")
         return kind(value)
 
@@ -403,19 +401,7 @@ def _parse_fault(c: _Checker, k: int, raw: Any) -> FaultSpec:
 def load_scenario(path: str | Path, message_names: tuple[str, ...] | None = None) -> Scenario:
     """Read and validate a scenario TOML file (ConfigError naming the file on any problem)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: scenario file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read scenario file: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-    except RecursionError:  # tomllib recurses once per nesting level
-        raise ConfigError(f"{p}: not valid TOML: nested too deeply to parse") from None
-    return parse_scenario(data, str(p), message_names)
+    return parse_scenario(read_toml(p, "scenario"), str(p), message_names)
 
 
 SCENARIO_DIR = Path(__file__).resolve().with_name("scenarios")

@@ -28,12 +28,12 @@ from experiments.global_compliance import GlobalDeCompliance
 from experiments.ic_solvers import SolverConfig
 from host.config import HostConfig
 from host.controller.config import MODES, paper_mode
-from host.fields import read_toml
 from host.metrics import headline
 from host.model import ArmModel
 from host.runlog.state_log import read_state_log
 from host.tasks.spec import Task, parse_task, resolve_task_path
 from plant.mismatch import PlantMismatch
+from umarm_config import read_toml
 from umarm_errors import UmarmError
 
 METHODS = ("iterative", "global")

@@ -19,7 +19,6 @@ import socket
 import sys
 import threading
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ from host.joint_reconstruction import (
 from host.model import N_LINKS, ArmModel
 from host.pose_format import FLAG_LINKS, FLAG_Q, FLAG_TIP, MocapFrame, encode
 from host.pose_source import parse_pose_url
+from umarm_config import is_finite_number, read_toml
 from umarm_errors import ConfigError, UmarmError
 
 KINDS = ("vicon", "optitrack", "optitrack_closed_source", "qualisys", "vrpn", "nokov", "motionanalysis",
@@ -201,12 +201,7 @@ def write_calibration(path: str | Path, arm: ArmModel, bodies: tuple[str, ...], 
 
 def load_calibration(path: str | Path, arm: ArmModel, bodies: tuple[str, ...]) -> MarkerOffsets:
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the calibration file: {exc.strerror or exc}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: not a TOML file: {exc}") from None
+    data = read_toml(p, "calibration")
     head = data.get("calibration")
     if not isinstance(head, dict) or head.get("arm") != arm.morph.name:
         got = head.get("arm") if isinstance(head, dict) else None
@@ -229,8 +224,7 @@ def load_calibration(path: str | Path, arm: ArmModel, bodies: tuple[str, ...]) -
                               f"link {k} (the --bodies of this bridge, in link order)")
         for key, n, out in (("position_m", 3, pos), ("rotation_wxyz", 4, rot)):
             v = row[key]
-            if not (isinstance(v, list) and len(v) == n and all(isinstance(x, int | float) for x in v)
-                    and all(math.isfinite(x) for x in v)):
+            if not (isinstance(v, list) and len(v) == n and all(is_finite_number(x) for x in v)):
                 raise ConfigError(f"{where}.{key} = {v!r}: expected {n} finite numbers")
             out[k] = v
         if abs(np.linalg.norm(rot[k]) - 1.0) > 1e-6:

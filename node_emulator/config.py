@@ -9,7 +9,6 @@ the file, the field, the value and what was expected.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -18,17 +17,13 @@ from typing import Any
 import numpy as np
 
 from dbc.names import N_NODES, PRESSURE_MAX_KPA
+from umarm_config import is_finite_number, read_toml
 from umarm_errors import ConfigError
 
 DEFAULT_PATH = Path(__file__).with_name("node_params.toml")
 
 
-def _read_packaged() -> dict[str, Any]:
-    with DEFAULT_PATH.open("rb") as fh:
-        return tomllib.load(fh)
-
-
-_PACKAGED = _read_packaged()
+_PACKAGED = read_toml(DEFAULT_PATH, "node parameter")
 
 
 def _packaged(section: str) -> Callable[[type], type]:
@@ -247,17 +242,7 @@ _SECTIONS: dict[str, type] = {
 def load_config(path: str | Path | None = None) -> NodeConfig:
     """Load and validate a node parameter file (the packaged ``node_params.toml`` by default)."""
     p = Path(path) if path is not None else DEFAULT_PATH
-    try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: node parameter file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:  # a directory, no permission, not UTF-8
-        raise ConfigError(f"{p}: cannot read the node parameter file: {exc}") from None
-    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    except RecursionError:  # tomllib recurses once per nesting level
-        raise ConfigError(f"{p}: not valid TOML (nested too deeply to parse)") from None
-    return _from_raw(raw, str(p))
+    return _from_raw(read_toml(p, "node parameter"), str(p))
 
 
 def _to_raw(cfg: NodeConfig) -> dict[str, Any]:
@@ -279,7 +264,7 @@ def _coerce(src: str, where: str, name: str, value: Any, default: Any) -> Any:
     if isinstance(default, float):
         if not isinstance(value, int | float):
             raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a number")
-        if (abs(value) > 1e308) if isinstance(value, int) else not math.isfinite(value):  # nan, inf, 1e400
+        if not is_finite_number(value):  # nan, inf, an integer beyond float's range
             raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a finite number")
         return float(value)
     if isinstance(default, int):

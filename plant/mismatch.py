@@ -22,7 +22,6 @@ Pure maths and data; no I/O.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -30,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from host.model.morphology import N_AXES, N_LINKS, N_MUSCLES, N_UJOINTS, Morphology
+from umarm_config import is_finite_number
 from umarm_errors import ConfigError
 
 #: Dahl characteristic length: the length change over which the braid friction builds up (m).
@@ -188,8 +188,7 @@ def parse_mismatch(table: Mapping[str, Any], source: str, default_seed: int = 0,
         if name not in table:
             continue
         v = table[name]
-        number = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-        if not number or not 0 <= v <= limit:
+        if not is_finite_number(v) or not 0 <= v <= limit:
             raise ConfigError(f"{source}: {where}.{name} = {v!r}: expected a number in [0, {limit:g}]")
         overrides[name] = float(v)
     label = preset if not overrides else f"{preset} + {', '.join(sorted(overrides))}"

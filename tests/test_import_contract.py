@@ -70,6 +70,8 @@ VIOLATIONS = [
     ("dbc/names.py", "import host.app", "layers", "dbc.names -> host.app"),
     ("dbc/schema.py", "from host.errors import ConfigError", "layers", "dbc.schema -> host.errors"),
     ("umarm_errors/__init__.py", "import dbc.names", "layers", "umarm_errors -> dbc.names"),
+    ("umarm_config/__init__.py", "import dbc.names", "layers", "umarm_config -> dbc.names"),
+    ("umarm_config/__init__.py", "import host.config", "layers", "umarm_config -> host.config"),
     ("host/scheduler.py", "import bench.wire", "layers", "host.scheduler -> bench.wire"),
     ("plant/chambers.py", "import node_emulator.bank", "layers", "plant.chambers -> node_emulator.bank"),
     ("bench/wire.py", "import tools.bus_budget", "layers", "bench.wire -> tools.bus_budget"),

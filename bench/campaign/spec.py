@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from dbc.names import N_NODES
-from host.fields import Fields, read_toml
+from umarm_config import Fields, read_toml
 from umarm_errors import ConfigError
 
 # Derived per-run metrics (bench.campaign.point.derived) and the scalar figures of `umarm hil --json`.

@@ -9,7 +9,6 @@ expected. This is the only place in ``host.model`` that touches the file system.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from host.model.morphology import N_LINKS, N_UJOINTS, Link, Morphology, MuscleType, UJoint
+from umarm_config import Fields, is_finite_number, read_toml
 from umarm_errors import ConfigError
 
 ARMS_DIR = Path(__file__).resolve().parent / "arms"
@@ -40,27 +40,14 @@ def resolve_arm_path(name_or_path: str | Path) -> Path:
 
 
 # --------------------------------------------------------------------------------------------- checks
-class _Ctx:
-    """Carries the file name so every error message can name it."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, field: str, value: Any, expected: str) -> ConfigError:
-        return ConfigError(f"{self.source}: {field} = {value!r}: expected {expected}")
-
-
-def _is_number(v: Any) -> bool:
-    if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 1e308:  # TOML ints have any size
-        return False
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(float(v))
-
-
-def _number(ctx: _Ctx, field: str, v: Any, *, positive: bool = False, nonneg: bool = False,
+# The file's errors are umarm_config's (Fields.fail): "file: links[2].length_m = -0.17: expected a positive
+# number (m)". The checks below walk the document by hand (their field paths carry list indices) and take
+# only the wording from a table-less Fields.
+def _number(ctx: Fields, field: str, v: Any, *, positive: bool = False, nonneg: bool = False,
             unit: str = "") -> float:
     what = "a positive number" if positive else "a non-negative number" if nonneg else "a finite number"
     what += f" ({unit})" if unit else ""
-    if not _is_number(v):
+    if not is_finite_number(v):
         raise ctx.fail(field, v, what)
     x = float(v)
     if (positive and x <= 0.0) or (nonneg and x < 0.0):
@@ -68,7 +55,7 @@ def _number(ctx: _Ctx, field: str, v: Any, *, positive: bool = False, nonneg: bo
     return x
 
 
-def _vector(ctx: _Ctx, field: str, v: Any, n: int, *, unit: str = "", nonneg: bool = False,
+def _vector(ctx: Fields, field: str, v: Any, n: int, *, unit: str = "", nonneg: bool = False,
             positive: bool = False) -> tuple[float, ...]:
     what = f"a list of {n} numbers ({unit})" if unit else f"a list of {n} numbers"
     if not isinstance(v, list) or len(v) != n:
@@ -77,19 +64,19 @@ def _vector(ctx: _Ctx, field: str, v: Any, n: int, *, unit: str = "", nonneg: bo
                  for k, x in enumerate(v))
 
 
-def _string(ctx: _Ctx, field: str, v: Any) -> str:
+def _string(ctx: Fields, field: str, v: Any) -> str:
     if not isinstance(v, str) or not v:
         raise ctx.fail(field, v, "a non-empty string")
     return v
 
 
-def _inertia(ctx: _Ctx, field: str, v: Any) -> np.ndarray:
+def _inertia(ctx: Fields, field: str, v: Any) -> np.ndarray:
     """Accept principal moments [Ixx, Iyy, Izz] or a full symmetric 3x3 matrix; require it to be PSD."""
     expected = "3 principal moments [Ixx, Iyy, Izz] or a symmetric positive 3x3 matrix (kg m^2)"
-    if isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v):
+    if isinstance(v, list) and len(v) == 3 and all(is_finite_number(x) for x in v):
         m = np.diag([float(x) for x in v])
     elif (isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) and len(r) == 3 for r in v)
-          and all(_is_number(x) for r in v for x in r)):
+          and all(is_finite_number(x) for r in v for x in r)):
         m = np.array(v, dtype=float)
     else:
         raise ctx.fail(field, v, expected)
@@ -108,7 +95,7 @@ def rotation_from_rpy_deg(rpy: tuple[float, float, float]) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def _table(ctx: _Ctx, field: str, v: Any, spec: dict[str, Callable[[str, Any], Any]]) -> dict[str, Any]:
+def _table(ctx: Fields, field: str, v: Any, spec: dict[str, Callable[[str, Any], Any]]) -> dict[str, Any]:
     """Check a TOML table against ``spec`` (key -> converter): unknown keys and missing keys both fail."""
     if not isinstance(v, dict):
         raise ctx.fail(field, v, f"a table with keys {', '.join(spec)}")
@@ -126,14 +113,14 @@ def _table(ctx: _Ctx, field: str, v: Any, spec: dict[str, Callable[[str, Any], A
     return out
 
 
-def _array_of_tables(ctx: _Ctx, field: str, v: Any, n: int) -> list[dict[str, Any]]:
+def _array_of_tables(ctx: Fields, field: str, v: Any, n: int) -> list[dict[str, Any]]:
     if not isinstance(v, list) or len(v) != n or not all(isinstance(t, dict) for t in v):
         shown = f"{len(v)} entries" if isinstance(v, list) else v
         raise ctx.fail(field, shown, f"exactly {n} [[{field}]] tables")
     return v
 
 
-def _ordered_pair(ctx: _Ctx, field_lo: str, lo: tuple[float, ...] | float, field_hi: str,
+def _ordered_pair(ctx: Fields, field_lo: str, lo: tuple[float, ...] | float, field_hi: str,
                   hi: tuple[float, ...] | float) -> None:
     los = lo if isinstance(lo, tuple) else (lo,)
     his = hi if isinstance(hi, tuple) else (hi,)
@@ -146,7 +133,7 @@ def _ordered_pair(ctx: _Ctx, field_lo: str, lo: tuple[float, ...] | float, field
 # ------------------------------------------------------------------------------------------- parsing
 def parse_morphology(data: dict[str, Any], source: str) -> Morphology:
     """Validate a decoded TOML document; ``source`` is the name used in error messages."""
-    ctx = _Ctx(source)
+    ctx = Fields({}, source, sep=": expected")
     num = lambda unit, **kw: lambda f, v: _number(ctx, f, v, unit=unit, **kw)  # noqa: E731
     vec = lambda n, unit, **kw: lambda f, v: _vector(ctx, f, v, n, unit=unit, **kw)  # noqa: E731
     string = lambda f, v: _string(ctx, f, v)  # noqa: E731
@@ -240,12 +227,4 @@ def parse_morphology(data: dict[str, Any], source: str) -> Morphology:
 def load_morphology(name_or_path: str | Path) -> Morphology:
     """Read and validate a morphology file (a shipped name or a path)."""
     path = resolve_arm_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the file: {exc}") from None
-    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    except RecursionError:  # tomllib recurses once per nesting level
-        raise ConfigError(f"{path}: not valid TOML: nested too deeply to parse") from None
-    return parse_morphology(data, str(path))
+    return parse_morphology(read_toml(path, "morphology"), str(path))
