@@ -25,12 +25,21 @@ muscle's own -p dV/dL) and adds braid friction (``BraidFriction``): the host's m
 
 from __future__ import annotations
 
+from types import ModuleType
+
 import numpy as np
 
+from host.model.jit import compiled
 from host.model.mckibben import tension, volume
 from host.model.morphology import N_MUSCLES, N_UJOINTS, Morphology
 from host.model.routing import Routing
 from plant.mismatch import HYSTERESIS_LENGTH_M, MismatchDraw
+
+
+def _kernel() -> ModuleType | None:
+    """The compiled geometry and torques (``plant.kernel``); None where numba is missing or disabled."""
+    return compiled("plant.kernel")
+
 
 #: Smallest chamber volume, as a fraction of the muscle's volume at q = 0 (see the module docstring).
 VOLUME_FLOOR_FRACTION = 0.1
@@ -80,6 +89,7 @@ class MuscleDrive:
         self.N = morph.fiber_turns if built is None else morph.fiber_turns * built.fiber_turns_scale
         self._B6 = self.B.reshape(N_UJOINTS, 4)
         self._N6 = self.N.reshape(N_UJOINTS, 4)
+        self._routing_constants = self.routing.constants()
         v_home = volume(self.lengths(np.zeros(2 * N_UJOINTS)), self.B, self.N)
         self.volume_floor_m3 = VOLUME_FLOOR_FRACTION * v_home
         self.dead_volume_m3 = np.zeros(N_MUSCLES) if built is None else built.dead_volume_fraction * v_home
@@ -105,14 +115,27 @@ class MuscleDrive:
         return np.maximum(volume(self.lengths(q), self.B, self.N), self.volume_floor_m3) + self.dead_volume_m3
 
     def geometry(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(L (6, 4), dL/dq_j (6, 4, 2), V (24,)) at q: one routing evaluation serves torques and volumes."""
-        L, dL, _ = self.routing.derivatives(q)
+        """(L (6, 4), dL/dq_j (6, 4, 2), V (24,)) at q: one routing evaluation serves torques and volumes.
+
+        Fresh arrays every call: the plant keeps them as the geometry of the step just ended."""
+        k = _kernel()
+        if k is not None:
+            L, dL, V = np.empty((N_UJOINTS, 4)), np.empty((N_UJOINTS, 4, 2)), np.empty(N_MUSCLES)
+            k.geometry(np.ascontiguousarray(q, dtype=float), *self._routing_constants, self._B6, self._N6,
+                       self.volume_floor_m3, self.dead_volume_m3, L, dL, V)
+            return L, dL, V
+        L, dL, _, _ = self.routing.compact_derivatives(q)
         V = np.maximum(volume(L, self._B6, self._N6).reshape(N_MUSCLES), self.volume_floor_m3)
         return L, dL, V + self.dead_volume_m3
 
     def torques_from(self, L: np.ndarray, dL: np.ndarray,
                      gauge_pa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Generalized joint torques (12,) and muscle tensions (24,) from a geometry() evaluation."""
+        k = _kernel() if self.friction is None else None
+        if k is not None:
+            tau, F24 = np.empty(2 * N_UJOINTS), np.empty(N_MUSCLES)
+            k.torques(L, dL, np.ascontiguousarray(gauge_pa, dtype=float), self._B6, self._N6, tau, F24)
+            return tau, F24
         F = tension(L, gauge_pa.reshape(N_UJOINTS, 4), self._B6, self._N6)
         if self.friction is not None:
             F = np.maximum(F + self.friction.force(F), 0.0)

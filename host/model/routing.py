@@ -42,6 +42,12 @@ class Routing:
         self._dL_template = np.zeros((N_UJOINTS, 4, 2))
         self._dL_template[:, :2, 0] = -self._s01 * self.r0
 
+    def constants(self) -> tuple[np.ndarray, ...]:
+        """(L0, axis-0 slope, sigma r1, kappa sigma r1, kappa, axis-0 dL/dq0): what
+        ``compact_derivatives`` evaluates from, for a compiled copy of it (``plant.kernel.geometry``)."""
+        return (self.L0, self._lin0, self._a1, self._ka1, self.kappa,
+                np.ascontiguousarray(self._dL_template[:, :2, 0]))
+
     def lengths(self, q: np.ndarray) -> np.ndarray:
         """Muscle lengths (6, 4) in m."""
         qj = q.reshape(N_UJOINTS, 2)
