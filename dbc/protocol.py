@@ -29,6 +29,7 @@ import cantools
 import numpy as np
 
 from dbc import e2e
+from dbc.codec import MessageCodec
 from dbc.names import N_NODES, N_TARGET_FRAMES, TARGET_SIGNALS, TARGETS_PER_FRAME, split_name, targets_name
 from dbc.receiver import REASONS, DecodedFrame, FrameCheck, FrameChecker, Receiver
 from dbc.schema import validate
@@ -69,11 +70,13 @@ class CrcLayout:
     kept and reused for the identical tuple. One layout per message, shared by every Sender of it.
     """
 
-    __slots__ = ("_encode", "_low", "_masks", "_names", "_upper", "conversions", "crc0", "memo", "name")
+    __slots__ = ("_codec", "_encode", "_low", "_masks", "_names", "_upper", "conversions", "crc0", "memo",
+                 "name")
 
     def __init__(self, message: cantools.database.can.Message) -> None:
         self.name: str = message.name
         self._encode = message.encode
+        self._codec = MessageCodec(message)
         zero = {sig.name: 0 for sig in message.signals}
         zeros = message.encode(zero, scaling=False, strict=False)
         if zeros != bytes(message.length):
@@ -135,7 +138,7 @@ class CrcLayout:
             crc ^= table[((key[i] & mask) >> shift) & _CHUNK_MASK]
         raw = dict(zip(self._names, key, strict=False))
         raw["crc"] = crc
-        data = self._encode(raw, scaling=False, strict=False)
+        data = self._codec.encode_raw(raw)  # = message.encode(raw, scaling=False, strict=False)
         memo = self.memo
         if len(memo) >= FRAME_MEMO_SIZE:
             memo.clear()

@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import can
 
 from dbc import e2e
+from dbc.codec import MessageCodec
 from dbc.names import NodeState, split_name
 
 if TYPE_CHECKING:
@@ -117,7 +118,7 @@ class _Entry:
         self.prefix = e2e.id_prefix_state(msg.frame_id)
         self.crc_index = proto.crc_index[name]
         self.prefix_crc0 = e2e.crc8_update(self.prefix, b"\0")  # register after the ID and a zero crc byte
-        self.decode = msg.decode_simple  # no container messages in the DBC: skip decode()'s dispatch
+        self.decode = MessageCodec(msg).decode  # = msg.decode_simple(data, decode_choices=False)
         checks = []
         for s in msg.signals:
             scale = float(s.scale)
@@ -173,7 +174,7 @@ class FrameChecker:
         if len(data) != entry.dlc or msg.dlc != entry.dlc:
             return _new(FrameCheck, ("dlc", name, 0, False, None))
         data = bytes(data)
-        signals = entry.decode(data, decode_choices=False)
+        signals = entry.decode(data)
         i = entry.crc_index
         if i == 0:  # the umarm layout: feed the zeroed crc byte into the precomputed register
             state = e2e.crc8_update(entry.prefix_crc0, data[1:])
