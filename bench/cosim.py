@@ -109,6 +109,13 @@ class SimBus(can.BusABC):
         self._world.from_host(can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data),
                                           is_extended_id=msg.is_extended_id, dlc=msg.dlc, is_rx=False))
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """``BusABC.recv(0)`` without its wall-clock reads and retry loop, for the Notifier's call on
+        every frame (no filters set): the next frame. Anything else goes through ``BusABC.recv``."""
+        if timeout != 0 or self._filters is not None or not self._inbox:
+            return super().recv(timeout)
+        return self._recv_internal(0.0)[0]
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._inbox:
             return None, False
