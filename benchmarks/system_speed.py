@@ -3,7 +3,9 @@
 Run: ``python -m benchmarks.system_speed [--seconds 10] [--repeat 2] [--clock virtual,realtime]``. Each run is
 the shipped figure-8 (one 8 s loop) through ``bench.system.run_system`` for ``--seconds`` of control and
 prints one JSON line: clock, exit code, control cycles, deadline misses, skipped cycles, host compute and
-lateness p99, achieved loop rate, wire load, simulated seconds per wall second (virtual time) or the
+lateness p99, achieved loop rate, wire load, simulated seconds per wall second (virtual time: ``sim_speed``,
+the lock-step loop's; ``sim_per_cpu_s`` per CPU second of the whole run, start-up included;
+``loop_sim_per_cpu_s`` per CPU second of the loop alone, what a shared machine does not blur) or the
 bench's busy fraction and worst lag (real time), and the load average before the run. Figures only, no
 assertions: real-time ones depend on the machine and on whatever else runs on it (docs/bench.md).
 """
@@ -56,6 +58,8 @@ def main() -> int:
                 row["sim_speed"] = round(pc["sim_time_s"] / pc["wall_s"], 3)
                 # per CPU second of this process (start-up included): what a shared machine does not blur
                 row["sim_per_cpu_s"] = round(pc["sim_time_s"] / cpu_s, 3)
+                # the lock-step loop alone (start-up, reports and plots excluded), per its CPU second
+                row["loop_sim_per_cpu_s"] = round(pc["sim_time_s"] / max(pc.get("cpu_s", 0.0), 1e-9), 3)
             else:
                 row["bench_busy"] = round(pc.get("busy_s", 0.0) / max(pc.get("sim_time_s", 0.0), 1e-9), 3)
                 row["bench_max_lag_ms"] = round(pc.get("max_lag_ms", 0.0), 1)
