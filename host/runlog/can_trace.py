@@ -22,22 +22,20 @@ import can
 HEADER_PREFIXES = (b"date ", b"Begin Triggerblock")
 
 
-_BODY_MEMO_SIZE = 4096  # formatted frame bodies kept before the memo starts afresh (bounded memory)
-
-
 class _AscWriter(can.ASCWriter):
     """python-can's ASC writer with the measurement start written where it writes wall-clock times.
 
     The per-frame path is python-can's own for everything but the commonest frame -- a classic data
-    frame without a channel, after the header -- whose line it writes with python-can's own format
-    strings, the text after the timestamp kept per (ID, direction, DLC, bytes): a lock-step run writes
-    ~35 frames a cycle, and python-can's path re-formats ID, direction and hex data for each (a quarter
-    of the host's per-frame receive time). Same bytes either way (tests/host/test_runlog.py)."""
+    frame without a channel, after the header -- whose line it writes in one f-string that spells out
+    python-can's ``FORMAT_EVENT`` around ``FORMAT_MESSAGE`` (instead of two ``str.format`` calls and
+    ``log_event``): a lock-step run traces ~35 frames a cycle. Same bytes either way
+    (tests/host/test_can_trace.py compares the two paths)."""
 
     def __init__(self, path: str, start: datetime) -> None:
         self._start = start
-        self._bodies: dict[tuple[int, bool, bool, int, bytes], str] = {}
         super().__init__(path)
+        if (self.FORMAT_MESSAGE, self.FORMAT_EVENT) != _FORMATS:  # another python-can: its own path
+            self.on_message_received = super().on_message_received  # type: ignore[method-assign]
 
     def _format_header_datetime(self, dt: datetime) -> str:
         return super()._format_header_datetime(self._start)
@@ -47,19 +45,16 @@ class _AscWriter(can.ASCWriter):
                 or not self.header_written):
             super().on_message_received(msg)
             return
-        key = (msg.arbitration_id, msg.is_extended_id, msg.is_rx, msg.dlc, bytes(msg.data))
-        body = self._bodies.get(key)
-        if body is None:
-            if len(self._bodies) >= _BODY_MEMO_SIZE:
-                self._bodies.clear()
-            arb_id = f"{msg.arbitration_id:X}" + ("x" if msg.is_extended_id else "")
-            body = self._bodies[key] = self.FORMAT_MESSAGE.format(
-                channel=self.channel, id=arb_id, dir="Rx" if msg.is_rx else "Tx", dtype=f"d {msg.dlc:x}",
-                data=msg.data.hex(" ").upper())
         timestamp = msg.timestamp  # log_event's arithmetic: relative to the first frame
         if timestamp >= self.started:
             timestamp -= self.started
-        self.file.write(self.FORMAT_EVENT.format(timestamp=timestamp, message=body))
+        arb_id = f"{msg.arbitration_id:X}x" if msg.is_extended_id else f"{msg.arbitration_id:X}"
+        self.file.write(f"{timestamp: 9.6f} {self.channel}  {arb_id:<15} {'Rx' if msg.is_rx else 'Tx':<4} "
+                        f"d {msg.dlc:x} {msg.data.hex(' ').upper()}\n")
+
+
+#: The python-can formats the f-string above spells out.
+_FORMATS = ("{channel}  {id:<15} {dir:<4} {dtype} {data}", "{timestamp: 9.6f} {message}\n")
 
 
 class CanTrace:
