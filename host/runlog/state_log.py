@@ -69,10 +69,11 @@ class StateLog:
             "" if comp_err is None else f"{comp_err:.5f}",
             f"{out.energy_j:.3f}",
         ]
-        row += [f"{v:.6f}" for v in (*out.x, *out.x_d, *out.x_ref)]
-        row += [f"{v:.6f}" for v in (*q, *out.q_d)]
-        row += [f"{v / 1e3:.2f}" for v in (*p_pa, *out.p_cmd)]
-        row += c_meas + [f"{v:.6g}" for v in (*vec(out.C_ref), *vec(out.C_d))]
+        # Python floats (.tolist()): formatting and dividing numpy scalars one by one cost twice as much
+        # for the same digits (np.float64 formats as float does; the division is the same IEEE one).
+        row += [f"{v:.6f}" for v in np.concatenate((out.x, out.x_d, out.x_ref, q, out.q_d)).tolist()]
+        row += [f"{v / 1e3:.2f}" for v in np.concatenate((p_pa, out.p_cmd)).tolist()]
+        row += c_meas + [f"{v:.6g}" for v in np.concatenate((vec(out.C_ref), vec(out.C_d))).tolist()]
         self._w.writerow(row)
         self.rows += 1
         if self.rows % self.flush_every == 0:
