@@ -53,7 +53,9 @@ def test_bench_process_against_a_host_process(private_net: PrivateNetwork, tmp_p
     print(json.dumps({"wire_load": report["wire"]["load"], "frames": report["bus"],
                       "status24": report["wire"]["latency"].get("NODE_STATUS_24"), "host": got["rejected"]}))
     assert (out / "bench_trace.asc").stat().st_size > 0
-    lost = report["faults"]["counts"]["faults[0] frame_loss"]["lost NODE_STATUS_05"]
+    # .get: a starved host sends no SYNC in the loss window, so no NODE_STATUS_05 is there to lose and the
+    # fault has no count (a KeyError before the real-time skip, seen beside another CPU-heavy job)
+    lost = report["faults"]["counts"].get("faults[0] frame_loss", {}).get("lost NODE_STATUS_05", 0)
     # Everything below needs both processes to keep up: the nodes' watchdogs want targets every 50 ms,
     # node 5 answers every SYNC (0.5 s at 150 Hz is 75 lost frames -- if the cyclic host held 150 Hz;
     # 52 were seen on a loaded machine), the status gaps are bounded at 0.1 s, and udp_multicast drops

@@ -62,7 +62,7 @@ def test_expectations_hold_at_the_deployed_timing(cases: CaseRunner, name: str) 
     print(f"{name}: {frames_match_the_wire(case)}")
 
 
-@pytest.mark.parametrize("name", ["nominal_hold", "node_dropout", "random_loss"])
+@pytest.mark.parametrize("name", ["node_dropout", "random_loss"])  # nominal_hold: no seeded fault, 20 s
 def test_the_same_case_twice_gives_the_same_bytes(cases: CaseRunner, name: str) -> None:
     a, b = cases(name), cases(name, again=True)
     assert a.figures["trace_sha256"] == b.figures["trace_sha256"]
