@@ -235,7 +235,10 @@ def test_umarm_host_records_what_was_requested_and_applied_in_summary_json(tmp_p
     rt = json.loads((tmp_path / "run" / "summary.json").read_text())["realtime"]
     assert rt["requested"]["cpu_affinity"] == [4095] and rt["requested"]["gc_freeze"] is True
     assert rt["applied"]["gc_freeze"] is True and rt["applied"]["frozen_objects"] > 1000
-    assert rt["applied"]["scheduler"] == "SCHED_OTHER" or rt["applied"]["scheduler"].startswith("SCHED_")
+    # sched_fifo_priority 0: the policy this (test) process was started with, left as it was
+    inherited = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}[
+        os.sched_getscheduler(0)]
+    assert rt["applied"]["scheduler"].split()[0] == inherited
     assert len(rt["warnings"]) == 1 and "4095" in rt["warnings"][0]
     assert rt["cycles"] > 0 and 0 < len(rt["worst_cycles"]) <= 3
     assert set(rt["worst_cycles"][0]) >= {"compute_us", "cpu_us", "lateness_us", "gc_ms", "minflt", "majflt",
