@@ -13,8 +13,12 @@ exactly what it did.
 - ``node_reboot``: powered off for the fault's duration, then powered on: it returns in BOOT.
 - ``stuck_valve``: the spool freezes where it is. ``sensor_bias`` / ``sensor_drift``: the sensor reads
   ``bias_kpa`` / ``rate_kpa_s * (t - start_s)`` high (negative values read low).
-- ``miswired``: the two nodes' tubes are swapped: each node's valve fills, and its sensor reads, the
-  other node's muscle (the bench's tube map, ``BankHooks.set_tubes``).
+- ``miswired`` mode ``tubes``: the two nodes' tubes are swapped: each node's valve fills, and its sensor
+  reads, the other node's muscle (the bench's tube map, ``BankHooks.set_tubes``). Mode ``node_id``:
+  the first node is set to the second's ID (``BankHooks.set_node_id``, read at power-on): the first
+  ID goes silent and the second is answered by two nodes. The wire serialises their frames of one ID
+  (``bench.wire`` arbitration, ties by ready time); on a real bus two controllers that start the same
+  ID in the same bit collide on the data field and add error frames, which the bench does not model.
 - ``sensor_dead``: the sensor output stuck at its 0 kPa code (in range, no fault flag): the regulator
   opens the valve fully on any target. ``sensor_inverted``: the sensor reads minus the pressure.
 - ``leak``: the chamber vents through a leak orifice of ``conductance_l_s_bar``. ``supply_drop``: the
@@ -50,6 +54,7 @@ class NodeFaults:
         self.dead: set[int] = set()
         self.inverted: set[int] = set()
         self.tubes = np.arange(N_NODES)  # node index -> muscle index its tube goes to
+        self.ids: dict[int, int] = {}  # node -> the ID it is set to (absent: its own)
         self._was_active: set[int] = set()
 
     def update(self, t: float) -> list[tuple[can.Message, str]]:
@@ -63,6 +68,7 @@ class NodeFaults:
         dead: set[int] = set()
         inverted: set[int] = set()
         tubes = np.arange(N_NODES)
+        ids: dict[int, int] = {}
         errors: list[tuple[can.Message, str]] = []
         for spec in self.specs:
             active = spec.active(t)
@@ -92,6 +98,8 @@ class NodeFaults:
             elif spec.type == "leak":  # parallel leaks add their conductances
                 for nn in nodes:
                     leak[nn] = leak.get(nn, 0.0) + float(spec.params["conductance_l_s_bar"])
+            elif spec.type == "miswired" and spec.params["mode"] == "node_id":
+                ids[spec.nodes[0]] = spec.nodes[1]  # node a set to b's ID (the later fault wins)
             elif spec.type == "miswired":  # tubes of the two nodes swapped (a second swap composes)
                 a, b = spec.nodes[0] - 1, spec.nodes[1] - 1
                 tubes[[a, b]] = tubes[[b, a]]
@@ -126,7 +134,10 @@ class NodeFaults:
             h.set_sensor_inverted(nn, nn in inverted)
         if not np.array_equal(tubes, self.tubes):
             h.set_tubes(tubes)
+        for nn in sorted(set(ids) | set(self.ids)):
+            if ids.get(nn, nn) != self.ids.get(nn, nn):
+                h.set_node_id(nn, ids.get(nn, nn))
         self.isolated, self.off, self.stuck, self.offset = isolated, off, stuck, offset
         self.leak, self.supply = leak, supply
-        self.dead, self.inverted, self.tubes = dead, inverted, tubes
+        self.dead, self.inverted, self.tubes, self.ids = dead, inverted, tubes, ids
         return errors

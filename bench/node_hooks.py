@@ -10,8 +10,10 @@
   and ``NodeBank.restore_power(nn)`` (BOOT with fresh receiver state and alive counters 0);
 - ``NodeBank.inject_valve_stuck`` and ``NodeBank.inject_sensor_fault`` (an offset; a dead sensor: the
   output stuck at its 0 kPa code), ``NodeBank.inject_sensor_inverted``;
-- the tubes between the valves and the muscles (``miswired``): not a node's own hardware, so held here
-  (``tube_of``) and applied by ``bench.bus_side.BenchBus`` where the chamber pressures meet the valves.
+- a node's CAN ID (``miswired`` mode ``node_id``): ``NodeBank.set_node_id``, read at power-on;
+- the tubes between the valves and the muscles (``miswired`` mode ``tubes``): not a node's own
+  hardware, so held here (``tube_of``) and applied by ``bench.bus_side.BenchBus`` where the chamber
+  pressures meet the valves.
 
 The fault injector talks to the interface, so another node emulation (or a rig with relays on real
 nodes' power and CAN lines) can stand behind it.
@@ -61,6 +63,9 @@ class NodeFaultHooks(Protocol):
     def set_tubes(self, tube_of: np.ndarray) -> None:
         """Which muscle's chamber each node's valve and sensor are connected to (index 0..23 per node)."""
 
+    def set_node_id(self, nn: int, node_id: int) -> None:
+        """Node ``nn`` answers as ``node_id`` from its next power-on (now, if it has power)."""
+
 
 class BankHooks:
     """``NodeFaultHooks`` on a NodeBank, plus the bank's frame paths (which honour isolation)."""
@@ -102,6 +107,9 @@ class BankHooks:
     def set_tubes(self, tube_of: np.ndarray) -> None:
         t = np.asarray(tube_of, dtype=np.intp)
         self.tube_of = None if np.array_equal(t, np.arange(t.size)) else t.copy()
+
+    def set_node_id(self, nn: int, node_id: int) -> None:
+        self.bank.set_node_id(nn, node_id)
 
     def set_leak(self, nn: int, conductance_l_s_bar: float) -> None:
         self.bank.inject_leak(nn, conductance_l_s_bar)

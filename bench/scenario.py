@@ -129,9 +129,12 @@ FAULT_TYPES: dict[str, FaultType] = {
                                                         "a gauge pressure 0..1000 kPa")},
                              help="the supply pressure at the nodes' valves (default all nodes) falls to "
                                   "supply_kpa: a compressor or regulator failing, a kinked supply line"),
-    "miswired": FaultType(NODE, {"mode": _choice("tubes", "tubes")}, nodes="required", node_count=2,
-                          help="the two nodes' tubes are swapped: each node's valve fills, and its sensor "
-                               "reads, the other's muscle (an assembly error commissioning must find)"),
+    "miswired": FaultType(NODE, {"mode": _choice("tubes", "tubes", "node_id")}, nodes="required",
+                          node_count=2,
+                          help="an assembly error commissioning must find. mode 'tubes': the two nodes' "
+                               "tubes are swapped (each node's valve fills, and its sensor reads, the "
+                               "other's muscle); mode 'node_id': the first node is set to the second's ID "
+                               "(read at power-on: the first ID goes silent, the second answers twice)"),
     "sensor_dead": FaultType(NODE, {}, nodes="required",
                              help="the sensor output is stuck at its 0 kPa code (in range, so the firmware "
                                   "flags nothing): the regulator opens the valve fully on any target"),

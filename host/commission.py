@@ -45,6 +45,7 @@ from host.commission_checks import (
     expected_motion,
     judge_motion,
     judge_pressure_hold,
+    listen_suspects,
     rise_time_s,
 )
 from host.model import N_MUSCLES, ArmModel
@@ -258,14 +259,19 @@ class Commissioning:
     # -- phases ----------------------------------------------------------------------------------------
     def _judge_listen(self) -> None:
         rec = self.rec
+        silent, doubled = listen_suspects(rec.heartbeats, rec.e2e_errors)
         for n, r in self.results.items():
             i = n - 1
             r.heartbeats = int(rec.heartbeats[i])
             flags = int(rec.hb_flags[i])
             r.fault_flags = ",".join(fault_names(flags)) or "-"
             if rec.heartbeats[i] == 0:
-                r.problems.append(f"no heartbeat in {self.cfg.listen_s:g} s: not powered, not on the bus, or "
-                                  "answering with another node's ID?")
+                why = "not powered, not on the bus, or answering with another node's ID?"
+                if doubled:
+                    ids = " or ".join(f"{d:02d}" for d in doubled)
+                    why = (f"set to node {ids}'s ID? (that ID answers twice); else not powered or not on the "
+                           "bus")
+                r.problems.append(f"no heartbeat in {self.cfg.listen_s:g} s: {why}")
                 continue
             st = rec.hb_state[i]
             r.state = NodeState(st).name if st is not None else "-"
@@ -273,7 +279,12 @@ class Commissioning:
                 r.problems.append(f"state {r.state} before any command (a fault latched at power-on?)")
             if flags:
                 r.problems.append(f"fault flags {r.fault_flags} at power-on")
-            if rec.e2e_errors[i]:
+            if n in doubled:
+                who = (" or ".join(f"{s:02d}" for s in silent) + " (silent)") if silent else "another node"
+                r.problems.append(f"ID {n:02d} answered by two nodes ({r.heartbeats} heartbeats in "
+                                  f"{self.cfg.listen_s:g} s, {int(rec.e2e_errors[i])} alive-counter/CRC "
+                                  f"errors): node {who} set to ID {n:02d}?")
+            elif rec.e2e_errors[i]:
                 r.problems.append(f"{int(rec.e2e_errors[i])} E2E errors (CRC/counter) while listening: "
                                   "two nodes with one ID, or a bad cable?")
 

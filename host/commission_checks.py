@@ -27,6 +27,25 @@ VALVE_OPEN = 0.3  # valve_cmd at or above this with no pressure to show for it: 
 SETTLE_TOLERANCE_KPA = 3.0  # pressure reached: within this of the target at the end of a step
 
 
+DOUBLED_HEARTBEATS = 1.5  # heartbeats at this multiple of the nodes' median: two nodes send that ID
+
+
+def listen_suspects(heartbeats: np.ndarray, e2e_errors: np.ndarray) -> tuple[list[int], list[int]]:
+    """(silent, doubled) node numbers from what the bus said before any command: a node set to another's
+    ID leaves its own silent and makes the other's heard twice -- its heartbeats at twice the rate and,
+    where the two nodes' alive counters meet, counter errors. Why both signs: counters that happen to
+    interleave cleanly give no E2E error, but the heartbeat count still doubles."""
+    hb = np.asarray(heartbeats)
+    heard = hb[hb > 0]
+    median = float(np.median(heard)) if heard.size else 0.0
+    silent = [int(i) + 1 for i in np.flatnonzero(hb == 0)]
+    doubled = [int(i) + 1 for i in np.flatnonzero((hb > 0) & ((hb >= DOUBLED_HEARTBEATS * max(median, 1.0))
+                                                               | (np.asarray(e2e_errors) > 0)))]
+    if not silent:  # counter errors without a silent ID: a bad cable or a babbler, not a doubled ID
+        doubled = [int(i) + 1 for i in np.flatnonzero(hb >= DOUBLED_HEARTBEATS * max(median, 1.0))]
+    return silent, doubled
+
+
 def axis_of(muscle: int) -> tuple[int, int, int]:
     """(joint j, axis a, sign) that muscle i drives (docs/CONVENTIONS.md: i = 4j + 2a + s)."""
     return muscle // 4, (muscle // 2) % 2, 1 if muscle % 2 == 0 else -1

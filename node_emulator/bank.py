@@ -52,16 +52,12 @@ class NodeBank:
         self.hardware = NodeHardware(self.cfg)
         self.n = self.hardware.n
         self.time = 0.0
-        self._outbox: list[can.Message] = []
+        self._outbox: list[tuple[int, can.Message]] = []  # (position of the sender, frame)
         self.nodes = [NodeFirmware(nn, self.cfg, self.protocol, self.hardware, self._outbox)
                       for nn in range(1, self.n + 1)]
-        routes: dict[int, list[NodeFirmware]] = {}
-        for node in self.nodes:
-            for fid in node.accept_ids:
-                routes.setdefault(fid, []).append(node)
-        self._routes = {fid: tuple(nodes) for fid, nodes in routes.items()}
+        self.node_ids = np.arange(1, self.n + 1)  # bench: the ID each position is set to (power-on)
+        self._route()
         self._next_event = np.array([node.next_event_local for node in self.nodes])
-        self._sender_of = {fid: node.i for node in self.nodes for fid in node.tx_ids}
         self.offline = np.zeros(self.n, dtype=bool)  # bench: neither receives nor gets frames out
         self.powered = np.ones(self.n, dtype=bool)  # bench: power switched off = firmware halted
         self.undelivered = np.zeros(self.n, dtype=np.int64)  # frames a silent node did not receive
@@ -71,6 +67,14 @@ class NodeBank:
         self._local: list[float] = []
         self._local_at = float("nan")
         self.unrouted = 0  # frames no node's acceptance filter passes (extended IDs, foreign IDs)
+
+    def _route(self) -> None:
+        """Frame ID -> the nodes whose acceptance filter passes it (two, for one ID set on two nodes)."""
+        routes: dict[int, list[NodeFirmware]] = {}
+        for node in self.nodes:
+            for fid in node.accept_ids:
+                routes.setdefault(fid, []).append(node)
+        self._routes = {fid: tuple(nodes) for fid, nodes in routes.items()}
 
     # -- bus side ------------------------------------------------------------------------------------
     def receive(self, msg: can.Message) -> None:
@@ -104,17 +108,17 @@ class NodeBank:
 
     def drain(self) -> list[can.Message]:
         """The frames the nodes sent since the last call, in the order they were queued."""
-        out = self._outbox[:]
-        self._outbox.clear()
+        box = self._outbox
         if self._any_silent:
-            kept = []
-            for msg in out:
-                i = self._sender_of[msg.arbitration_id]
+            out = []
+            for i, msg in box:
                 if self._silent[i]:
                     self.discarded[i] += 1
                 else:
-                    kept.append(msg)
-            out = kept
+                    out.append(msg)
+        else:
+            out = [msg for _, msg in box]
+        box.clear()
         return out
 
     # -- plant side ----------------------------------------------------------------------------------
@@ -197,8 +201,34 @@ class NodeBank:
             return
         self.powered[node.i] = True
         self._update_silent()
+        if self.node_ids[node.i] != node.nn:  # its ID was changed while it had no power
+            self._boot_with_id(node.i)
+            return
         node.reboot(self.hardware.clocks.local_time_of(node.i, self.time), self.time)
         self._next_event[node.i] = node.next_event_local
+
+    def set_node_id(self, nn: int, node_id: int) -> None:
+        """Node ``nn`` (its place on the arm: valve, sensor, muscle tube) is set to answer as ``node_id``
+        (a DIP switch or flash ID set wrong; ``node_id == nn`` sets it right again). The firmware reads
+        its ID at power-on: a powered node restarts in BOOT with it now, as after switching the ID and
+        power cycling; an unpowered one takes it at ``restore_power``. Two nodes with one ID then both
+        accept that ID's frames and both send its frames; the ID they left is silent."""
+        if not 1 <= node_id <= self.n:
+            raise NodeBankError(f"node ID {node_id!r} outside 1..{self.n}")
+        i = self.node(nn).i
+        self.node_ids[i] = node_id
+        if self.powered[i]:
+            self._boot_with_id(i)
+
+    def _boot_with_id(self, i: int) -> None:
+        """Position ``i``'s firmware powered on now with the ID it is set to. What its controller had
+        queued and not yet sent is gone with the reset (an empty transmit buffer after power-on)."""
+        self._outbox[:] = [entry for entry in self._outbox if entry[0] != i]
+        node = NodeFirmware(int(self.node_ids[i]), self.cfg, self.protocol, self.hardware, self._outbox,
+                            position=i, t=self.time)
+        self.nodes[i] = node
+        self._route()
+        self._next_event[i] = node.next_event_local
 
     def _update_silent(self) -> None:
         self._silent = self.offline | ~self.powered

@@ -65,16 +65,24 @@ OPERATIONAL = NodeState.OPERATIONAL
 
 
 class NodeFirmware:
-    """Firmware of valve node ``nn`` (1..24); frames in via ``on_frame``, frames out to ``outbox``."""
+    """Firmware of valve node ``nn`` (1..24); frames in via ``on_frame``, frames out to ``outbox`` as
+    (position, frame).
+
+    ``nn`` is the node's CAN identity (its DIP switches or flash ID): the frames it accepts and sends,
+    its target slot, its limits, the NMT node ID it obeys. ``position`` (0..23, default ``nn - 1``) is
+    where it sits on the arm: the valve, sensor and clock it drives in ``NodeHardware``. The two differ
+    only on a miswired arm (``miswired`` mode ``node_id`` on the bench: a node set to another's ID).
+    """
 
     def __init__(self, nn: int, cfg: NodeConfig, proto: Protocol, hw: NodeHardware,
-                 outbox: list[can.Message]) -> None:
+                 outbox: list[tuple[int, can.Message]], position: int | None = None,
+                 t: float = 0.0) -> None:
         self.nn = nn
-        self.i = nn - 1
+        self.i = nn - 1 if position is None else position
         self.cfg = cfg
         self.hw = hw
         self.outbox = outbox
-        self.targets_message, self.target_signal = muscle_slot(self.i)
+        self.targets_message, self.target_signal = muscle_slot(nn - 1)
         self._proto = proto
         # The config is frozen: the per-frame path reads these plain attributes, not attribute chains.
         # This node's clamp: its muscle's limits from the arm description, else the [limits] defaults.
@@ -94,7 +102,7 @@ class NodeFirmware:
         self._sync_fallback_s = cfg.sync.status_fallback_after_periods * (proto.period_s(SYNC) or 0.0)
         # (local time, from, to, why), the most recent transitions: what a debugger looks at first.
         self.transitions: deque[tuple[float, NodeState, NodeState, str]] = deque(maxlen=256)
-        self._power_on(hw.clocks.local_time_of(self.i, 0.0), 0.0)
+        self._power_on(hw.clocks.local_time_of(self.i, t), t)  # powered on at bench time t
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def _new_comms(self) -> None:
@@ -316,20 +324,21 @@ class NodeFirmware:
                                                else pressure)
         valve = command[self.i]
         valve = -1.0 if valve < -1.0 else (1.0 if valve > 1.0 else valve)
-        self.outbox.append(self._status_tx._encode_trusted(
+        self.outbox.append((self.i, self._status_tx._encode_trusted(
             {"pressure": pressure, "valve_cmd": valve, "state": int(self.state),
-             "fault": 1 if self.flags else 0}, t))
+             "fault": 1 if self.flags else 0}, t)))
         self.sent["status"] += 1
 
     def _heartbeat(self, local: float, t: float) -> None:
-        self.outbox.append(self._heartbeat_tx.encode(
-            {"state": int(self.state), "fault_flags": int(self.flags)}, t))
+        self.outbox.append((self.i, self._heartbeat_tx.encode(
+            {"state": int(self.state), "fault_flags": int(self.flags)}, t)))
         self.sent["heartbeat"] += 1
         period = self.cfg.heartbeat.period_s
         self.next_heartbeat_local = max(self.next_heartbeat_local + period, local)
 
     def _emcy(self, code: EmcyErrorCode, t: float) -> None:
-        self.outbox.append(self._emcy_tx.encode({"error_code": int(code), "fault_flags": int(self.flags)}, t))
+        self.outbox.append((self.i, self._emcy_tx.encode({"error_code": int(code),
+                                                          "fault_flags": int(self.flags)}, t)))
         self.sent["emcy"] += 1
         self._emcy_allowed_local = self._local + self.emcy_inhibit_s
 

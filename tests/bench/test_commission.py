@@ -1,7 +1,8 @@
 """``umarm commission --bench``: the commissioning procedure against the emulated arm in virtual time.
 
-The nominal arm passes every node; each wiring fault of the bench (``miswired`` tubes, a dead and an
-inverted sensor) fails, naming the node(s) and the likely cause. The fault cases commission only the
+The nominal arm passes every node; each wiring fault of the bench (``miswired`` tubes, a node set to
+another's ID, two nodes with each other's IDs, a dead and an inverted sensor) fails, naming the node(s)
+and the likely cause. The fault cases commission only the
 nodes concerned and their neighbours (``--nodes``): the procedure is the same per node, and a subset
 keeps the simulated time (and the suite's time) short.
 """
@@ -59,6 +60,28 @@ def test_swapped_tubes_across_joints_are_named(capsys: pytest.CaptureFixture[str
     assert _row(rep, 7)["problems"] == ["node 07 moves joint 2 axis 0 +, expected joint 1 axis 1 +: tubes of "
                                         "nodes 07 and 09 swapped (or their IDs)?"]
     assert "expected joint 2 axis 0 +: tubes of nodes 07 and 09 swapped" in _row(rep, 9)["problems"][0]
+
+
+def test_a_node_set_to_another_nodes_id_is_named_with_that_id(capsys: pytest.CaptureFixture[str]) -> None:
+    code, rep, _ = _commission(capsys, "--scenario", f"{SCENARIOS}/node_id_07_as_08.toml", "--nodes", "5-8")
+    assert code == 1 and rep["failed_nodes"] == [7, 8]
+    assert _row(rep, 7)["heartbeats"] == 0
+    assert _row(rep, 7)["problems"] == ["no heartbeat in 0.3 s: set to node 08's ID? (that ID answers "
+                                        "twice); else not powered or not on the bus"]
+    assert _row(rep, 8)["problems"][0].startswith("ID 08 answered by two nodes (")
+    assert _row(rep, 8)["problems"][0].endswith("alive-counter/CRC errors): node 07 (silent) set to ID 08?")
+    assert _row(rep, 5)["passed"] is _row(rep, 6)["passed"] is True
+    assert "motion checks skipped" in rep["stopped_early"]  # no pretension without both of a pair
+
+
+def test_two_nodes_set_to_each_others_ids_look_like_swapped_tubes(capsys: pytest.CaptureFixture[str]) -> None:
+    """Every ID answers once: only the motion shows it, and the diagnosis says both ways it can be."""
+    code, rep, _ = _commission(capsys, "--scenario", f"{SCENARIOS}/node_ids_07_08_swapped.toml",
+                               "--nodes", "5-8")
+    assert code == 1 and rep["failed_nodes"] == [7, 8]
+    assert _row(rep, 7)["heartbeats"] > 0 and _row(rep, 8)["heartbeats"] > 0
+    assert _row(rep, 7)["problems"] == ["node 07 moves joint 1 axis 1 -, expected joint 1 axis 1 +: tubes of "
+                                        "nodes 07 and 08 swapped (or their IDs)?"]
 
 
 def test_a_dead_and_an_inverted_sensor_are_named_and_their_nodes_stopped(

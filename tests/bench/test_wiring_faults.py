@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bench.scenario import parse_scenario
-from dbc.names import FaultFlag, NodeState
+from dbc.names import FaultFlag, NodeState, status_name
 from umarm_errors import ConfigError
 
 
@@ -53,3 +53,39 @@ def test_miswired_takes_exactly_two_nodes() -> None:
         _scenario({"type": "miswired", "start_s": 0.0, "nodes": [1, 2, 3]})
     with pytest.raises(ConfigError, match=r"faults\[0\]\.mode = 'ids'"):
         _scenario({"type": "miswired", "start_s": 0.0, "nodes": [1, 2], "mode": "ids"})
+
+
+def test_a_node_set_to_another_id_drives_its_own_muscle_from_that_ids_target(make_bench) -> None:
+    """Node 07 set to ID 08: it takes muscle 8's target but fills its own chamber (its tube is right);
+    ID 07 goes silent from power-on and ID 08's frames come from two nodes, alive counters repeating."""
+    h = make_bench(_scenario({"type": "miswired", "mode": "node_id", "start_s": 0.0, "nodes": [7, 8]}))
+    h.start()
+    targets = np.full(24, 50.0)
+    targets[7] = 150.0  # muscle 8's slot: nodes 07 and 08 both regulate to it
+    targets[6] = 20.0  # muscle 7's slot: no node takes it
+    h.run(0.6, targets_kpa=targets)
+    chamber_kpa = h.chamber.gauge_pa * 1e-3
+    assert chamber_kpa[6] == pytest.approx(150.0, abs=3.0)
+    assert chamber_kpa[7] == pytest.approx(150.0, abs=3.0)
+    assert np.abs(np.delete(chamber_kpa, [6, 7]) - 50.0).max() < 3.0
+    assert h.frames("NODE_STATUS", 7) == [] and h.frames("NODE_HEARTBEAT", 7) == []
+    assert h.bench.bank.nodes[6].nn == 8 and h.bench.bank.nodes[6].i == 6
+    repeated = h.rx.rejected_by_message(status_name(8))
+    accepted = len(h.frames("NODE_STATUS", 8))
+    own = len(h.frames("NODE_STATUS", 9))
+    print(f"ID 08 status frames: {accepted} accepted, rejected {repeated}; node 09: {own}")
+    # both answer every SYNC with the same alive counter: the second of each pair is a repeat
+    assert repeated == {"counter_repeat": own} and accepted == own
+
+
+def test_a_node_id_set_right_again_returns_after_its_reboot(make_bench) -> None:
+    h = make_bench(_scenario({"type": "miswired", "mode": "node_id", "start_s": 0.0, "duration_s": 0.5,
+                              "nodes": [7, 8]}))
+    h.start()
+    h.run_until(0.5, targets_kpa=50.0)
+    assert h.frames("NODE_HEARTBEAT", 7) == []
+    h.run(0.2, targets_kpa=50.0)
+    back = h.frames("NODE_HEARTBEAT", 7, since=0.5)
+    assert back and back[0].signals["state"] == NodeState.BOOT  # read its ID at power-on: a restart
+    assert h.bench.bank.nodes[6].nn == 7
+    assert h.bench.bank.nodes[6].state == NodeState.PRE_OPERATIONAL  # booted; waits for NMT START
