@@ -12,10 +12,12 @@ from dbc.table import (
     BITRATE,
     CONTROL_RATE_HZ,
     ESTOP,
+    IDENTIFY,
     N_NODES,
     N_TARGET_FRAMES,
     NMT,
     PRESSURE_MAX_KPA,
+    PROTOCOL_VERSION,
     SYNC,
     TARGET_SIGNALS,
     TARGETS_PER_FRAME,
@@ -27,10 +29,12 @@ from dbc.table import (
 )
 
 __all__ = [
-    "BITRATE", "CONTROL_RATE_HZ", "ESTOP", "NMT", "N_NODES", "N_TARGET_FRAMES", "PRESSURE_MAX_KPA", "SYNC",
-    "TARGETS_PER_FRAME", "TARGET_SIGNALS", "EmcyErrorCode", "EstopReason", "FaultFlag", "NmtCommand",
-    "NodeState", "describe_flags", "emcy_code_name", "emcy_name", "fault_names", "heartbeat_name",
-    "muscle_slot", "node_of_muscle", "slot_muscle", "split_name", "status_name", "targets_name",
+    "BITRATE", "CONTROL_RATE_HZ", "ESTOP", "IDENTIFY", "NMT", "N_NODES", "N_TARGET_FRAMES",
+    "PRESSURE_MAX_KPA", "PROTOCOL_VERSION", "SYNC", "TARGETS_PER_FRAME", "TARGET_SIGNALS", "EmcyErrorCode",
+    "EstopReason",
+    "FaultFlag", "NmtCommand", "NodeState", "describe_flags", "emcy_code_name", "emcy_name", "fault_names",
+    "heartbeat_name", "identity_name", "muscle_slot", "node_of_muscle", "slot_muscle", "split_name",
+    "status_name", "targets_name",
 ]
 
 
@@ -73,6 +77,11 @@ def heartbeat_name(nn: int) -> str:
 def emcy_name(nn: int) -> str:
     """Emergency message of node ``nn`` (1..24)."""
     return f"NODE_EMCY_{_check_node(nn):02d}"
+
+
+def identity_name(nn: int) -> str:
+    """Identity message of node ``nn`` (1..24): its answer to HOST_IDENTIFY."""
+    return f"NODE_IDENTITY_{_check_node(nn):02d}"
 
 
 def targets_name(k: int) -> str:

@@ -44,9 +44,18 @@ EVENT_MAX_DELTA = 14
 # property, not one side's setting: it is what the sender's CRC protection is judged against.
 E2E_MAX_CRC_ERRORS_PER_NODE = 10
 
+# The protocol's version: the DBC's VERSION "umarm-N" and the ``protocol`` every node reports in its
+# NODE_IDENTITY_nn. 2 added HOST_IDENTIFY / NODE_IDENTITY_nn (commissioning reads firmware and protocol).
+PROTOCOL_VERSION = 2
 ESTOP = "HOST_ESTOP"
 NMT = "HOST_NMT"
 SYNC = "HOST_SYNC"
+IDENTIFY = "HOST_IDENTIFY"
+# HOST_IDENTIFY (and so each answer) at most this often. Why 4 bytes and no serial number: the answer
+# is the lowest-priority node frame, so its length is the blocking every per-cycle frame's worst case
+# carries; at 8 bytes (135 bits, with a 24-bit serial) the highest control rate with 1 ms of jitter fell
+# from 151.1 Hz to 150.0 Hz (`umarm bus-report --jitter-ms 1`), at 4 bytes (95 bits) it is 150.9 Hz.
+IDENTITY_INTERVAL_MS = 2000
 VALVES = [f"VALVE_{nn:02d}" for nn in range(1, N_NODES + 1)]
 
 
@@ -228,6 +237,19 @@ def messages() -> list[Msg]:
             Sig("state", 12, 3, maximum=int(max(NodeState)), choices="NodeState", comment="Node state."),
             Sig("fault_flags", 16, 8, comment=f"Fault flags, bit 0..7: {FAULT_BITS}."),
         ], f"Heartbeat of node {nn:02d} (CANopen-like state).", cycle_ms=100.0))
+    for nn in range(1, N_NODES + 1):
+        out.append(Msg(0x740 + nn, f"NODE_IDENTITY_{nn:02d}", 4, VALVES[nn - 1], ["HOST"], [
+            Sig("protocol", 12, 6, minimum=1, comment="Protocol version the firmware implements (the DBC's "
+                "VERSION umarm-N)."),
+            Sig("firmware_major", 18, 6, comment="Firmware version, major."),
+            Sig("firmware_minor", 24, 8, comment="Firmware version, minor."),
+        ], f"Identity of node {nn:02d}: the answer to HOST_IDENTIFY (CANopen LSS inquire-identity style).",
+            min_interval_ms=IDENTITY_INTERVAL_MS))
+    out.append(Msg(0x7E5, IDENTIFY, 3, "HOST", VALVES, [
+        Sig("node_id", 16, 5, maximum=N_NODES, comment="Addressed node nn (1..24); 0 asks all nodes."),
+    ], "Identity request (CANopen LSS inquire-identity style; at the LSS master's ID): the addressed "
+       "nodes answer with NODE_IDENTITY_nn. Sent by commissioning, never by the control loop.",
+        min_interval_ms=IDENTITY_INTERVAL_MS))
     for m in out:
         m.e2e = e2e_signals()
     return out

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import can
 
-from dbc.names import ESTOP, N_TARGET_FRAMES, NMT, SYNC, EstopReason, NmtCommand, targets_name
+from dbc.names import ESTOP, IDENTIFY, N_TARGET_FRAMES, NMT, SYNC, EstopReason, NmtCommand, targets_name
 from dbc.protocol import Protocol
 from host.supervision import NodeSupervisor
 from umarm_errors import BusError
@@ -138,11 +138,14 @@ class TxRx:
         self._targets = proto.targets_sender()
         self._nmt = proto.sender(NMT)
         self._estop = proto.sender(ESTOP)
+        self._identify = proto.sender(IDENTIFY)
         # Minimum inter-arrival times the DBC declares for these event messages (GenMsgDelayTime).
         self._nmt_min_interval_s = proto.min_interval_s(NMT) or 0.0
         self._estop_min_interval_s = proto.min_interval_s(ESTOP) or 0.0
+        self._identify_min_interval_s = proto.min_interval_s(IDENTIFY) or 0.0
         self._last_nmt = -1e9
         self._last_estop = -1e9
+        self._last_identify = -1e9
         self._rejected_seen: dict[tuple[str, str], int] = {}
         self._rejected_total = 0
         self._frames_lost = 0  # rx.frames_lost already handed to the supervisor
@@ -154,7 +157,7 @@ class TxRx:
         self.foreign_host_frames = 0  # HOST_* frames from another sender: a second host on the bus
         self.own_echoes = 0  # our own frames handed back by the transport (udp_multicast loops them)
         self._recent_tx: deque[tuple[int, bytes]] = deque(maxlen=64)
-        host_msgs = [ESTOP, NMT, SYNC, *(targets_name(k) for k in range(1, N_TARGET_FRAMES + 1))]
+        host_msgs = [ESTOP, NMT, SYNC, IDENTIFY, *(targets_name(k) for k in range(1, N_TARGET_FRAMES + 1))]
         self._host_ids = frozenset(proto.message(n).frame_id for n in host_msgs)
 
     # -- receive -----------------------------------------------------------------------------------
@@ -220,6 +223,8 @@ class TxRx:
             sup.on_heartbeat(nn, int(s["state"]), int(s["fault_flags"]))
         elif kind == "NODE_EMCY":
             sup.on_emcy(nn, int(s["error_code"]), int(s["fault_flags"]))
+        elif kind == "NODE_IDENTITY":
+            sup.on_identity(nn, int(s["protocol"]), int(s["firmware_major"]), int(s["firmware_minor"]))
         else:
             self.foreign_host_frames += 1
 
@@ -301,6 +306,16 @@ class TxRx:
             return False
         self._last_estop = self.clock()
         self._send(self._estop.encode({"reason": int(reason)}))
+        return True
+
+    def identify(self, node: int = 0) -> bool:
+        """Send HOST_IDENTIFY (node 0: all) unless one went out less than the DBC's spacing ago (2 s);
+        the answers arrive as ``on_identity`` on the supervisor."""
+        wait = self._last_identify + self._identify_min_interval_s - self.clock()
+        if wait > 0:
+            return False
+        self._last_identify = self.clock()
+        self._send(self._identify.encode({"node_id": int(node)}))
         return True
 
     async def nmt_spaced(self, command: NmtCommand, node: int = 0) -> None:

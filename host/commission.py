@@ -5,7 +5,8 @@ tube or a wrong ID gives the controller full authority over the wrong muscle. Th
 the nodes through the same ``host.can_io.TxRx`` the host uses (every frame through the DBC and its
 E2E checks) and reads the same pose stream, at low pressure, and never closes a loop:
 
-1. listen (``listen_s``, nothing sent): every node's heartbeat, state and fault flags;
+1. listen (``listen_s``, nothing sent): every node's heartbeat, state and fault flags; then
+   ``HOST_IDENTIFY`` to all: each node's protocol (must be the DBC's) and firmware version;
 2. ``NMT START`` with SYNC and vent targets until every node is ``OPERATIONAL``; the pressure each
    reports vented is its sensor offset;
 3. pretension: every muscle ramped together to ``base_kpa`` (balanced pairs: the arm stays hanging).
@@ -34,7 +35,7 @@ from typing import Any, cast
 import can
 import numpy as np
 
-from dbc.names import CONTROL_RATE_HZ, N_NODES, NmtCommand, NodeState, fault_names
+from dbc.names import CONTROL_RATE_HZ, N_NODES, PROTOCOL_VERSION, NmtCommand, NodeState, fault_names
 from dbc.protocol import Protocol
 from host.can_io import TxRx
 from host.commission_checks import (
@@ -43,6 +44,7 @@ from host.commission_checks import (
     VALVE_OPEN,
     NodeResult,
     expected_motion,
+    judge_identity,
     judge_motion,
     judge_pressure_hold,
     listen_suspects,
@@ -65,6 +67,7 @@ class CommissionConfig:
     base_fraction: float = 0.75  # pretension = base_fraction * max_kpa
     rate_hz: float = CONTROL_RATE_HZ
     listen_s: float = 0.3
+    identify_s: float = 0.1  # for the answers to HOST_IDENTIFY (24 x 95 bits: 2.3 ms of bus)
     start_timeout_s: float = 1.0
     vent_s: float = 0.1
     ramp_s: float = 0.3
@@ -102,6 +105,7 @@ class Recorder:
     valve_cmd: np.ndarray = field(default_factory=lambda: np.zeros(N_NODES))
     emcy: list[tuple[float, int, int, int]] = field(default_factory=list)
     e2e_errors: np.ndarray = field(default_factory=lambda: np.zeros(N_NODES, dtype=int))
+    identity: dict[int, tuple[int, int, int]] = field(default_factory=dict)  # nn -> (protocol, major, minor)
     series: dict[int, list[tuple[float, float]]] = field(default_factory=dict)  # node -> (t, kPa)
     min_kpa: np.ndarray = field(default_factory=lambda: np.full(N_NODES, np.inf))
 
@@ -124,6 +128,9 @@ class Recorder:
     def on_emcy(self, nn: int, error_code: int, fault_flags: int) -> None:
         self.emcy.append((self.clock(), nn, error_code, fault_flags))
         self.hb_flags[nn - 1] |= fault_flags
+
+    def on_identity(self, nn: int, protocol: int, firmware_major: int, firmware_minor: int) -> None:
+        self.identity[nn] = (protocol, firmware_major, firmware_minor)
 
     def on_frames_lost(self, nn: int, n: int) -> None:
         pass  # a lost status frame is not a wiring fault; E2E errors are counted below
@@ -205,6 +212,7 @@ class Commissioning:
         cfg, rec = self.cfg, self.rec
         await self._wait(cfg.listen_s, send=False)
         self._judge_listen()
+        await self._identify()
         await self._start()
         offsets = rec.pressure_kpa.copy()
         for n, r in self.results.items():
@@ -287,6 +295,17 @@ class Commissioning:
             elif rec.e2e_errors[i]:
                 r.problems.append(f"{int(rec.e2e_errors[i])} E2E errors (CRC/counter) while listening: "
                                   "two nodes with one ID, or a bad cable?")
+
+    async def _identify(self) -> None:
+        """HOST_IDENTIFY to all, the answers judged for the nodes that were heard."""
+        self.tx.identify(0)
+        await self._wait(self.cfg.identify_s, send=False)
+        ident = self.rec.identity
+        versions = [f"{major}.{minor}" for _, major, minor in ident.values()]
+        usual = max(sorted(set(versions)), key=versions.count) if versions else None
+        for n, r in self.results.items():
+            if r.heartbeats:
+                judge_identity(r, ident.get(n), usual, PROTOCOL_VERSION)
 
     async def _start(self) -> None:
         cfg, rec = self.cfg, self.rec
@@ -429,13 +448,15 @@ class Commissioning:
 
 def format_table(report: CommissionReport) -> list[str]:
     """The per-node table for the terminal: one line per node, pass or what is wrong."""
-    head = ("node  hb  state            offset kPa  base kPa  rise ms  fall ms  moved rad / model  result")
+    head = ("node  hb  fw    state            offset kPa  base kPa  rise ms  fall ms  moved rad / model  "
+            "result")
     lines = [head]
     for r in report.nodes:
         def f(v: float | None, scale: float = 1.0, fmt: str = "{:.1f}") -> str:
             return "-" if v is None else fmt.format(v * scale)
         moved = "-" if r.motion_rad is None else f"{r.motion_rad:+.3f} / {r.expected_rad:.3f}"
-        lines.append(f"{r.node:02d}  {r.heartbeats:>4}  {r.state:<16} {f(r.offset_kpa):>10}  "
+        lines.append(f"{r.node:02d}  {r.heartbeats:>4}  {r.firmware or '-':<5} {r.state:<16} "
+                     f"{f(r.offset_kpa):>10}  "
                      f"{f(r.base_kpa):>8}  {f(r.rise_s, 1e3, '{:.0f}'):>7}  "
                      f"{f(r.fall_s, 1e3, '{:.0f}'):>7}  {moved:>17}  "
                      f"{_result(r)}")

@@ -81,6 +81,22 @@ def rise_time_s(t: np.ndarray, p: np.ndarray, p_from: float, p_to: float) -> flo
     return float(t[hi[0]] - t[lo[0]])
 
 
+def judge_identity(res: NodeResult, identity: tuple[int, int, int] | None, usual_firmware: str | None,
+                   protocol: int) -> None:
+    """The node's answer to HOST_IDENTIFY, (protocol, firmware major, minor) or None: the protocol must be
+    the host's (the DBC's VERSION umarm-N); a firmware other than most nodes' is noted, not failed."""
+    if identity is None:
+        res.problems.append(f"no answer to HOST_IDENTIFY: firmware older than protocol umarm-{protocol}?")
+        return
+    proto, major, minor = identity
+    res.protocol, res.firmware = proto, f"{major}.{minor}"
+    if proto != protocol:
+        res.problems.append(f"speaks protocol umarm-{proto}, the host's DBC is umarm-{protocol}: update its "
+                            "firmware (or the host)")
+    elif usual_firmware is not None and res.firmware != usual_firmware:
+        res.notes.append(f"firmware {res.firmware}, most nodes run {usual_firmware}")
+
+
 @dataclass
 class NodeResult:
     """One node's row of the commissioning table (JSON-ready through ``as_dict``)."""
@@ -90,6 +106,8 @@ class NodeResult:
     heartbeats: int = 0
     state: str = "-"
     fault_flags: str = "-"
+    protocol: int | None = None  # from NODE_IDENTITY_nn
+    firmware: str | None = None
     offset_kpa: float | None = None
     base_kpa: float | None = None
     rise_s: float | None = None

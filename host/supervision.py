@@ -146,6 +146,10 @@ class NodeSupervisor:
         self._set_flags(nn, fault_flags, announce_set=True)
         self._set_state(nn, state)
 
+    def on_identity(self, nn: int, protocol: int, firmware_major: int, firmware_minor: int) -> None:
+        """A node's answer to HOST_IDENTIFY (commissioning asks; the control loop never does): logged."""
+        self._event(nn, "identity", f"protocol umarm-{protocol}, firmware {firmware_major}.{firmware_minor}")
+
     def on_emcy(self, nn: int, error_code: int, fault_flags: int) -> None:
         self.emcy_frames[nn - 1] += 1
         code = emcy_code_name(error_code)

@@ -66,6 +66,12 @@ class HeartbeatParams:
     period_s: float
 
 
+@_packaged("identity")
+class IdentityParams:
+    firmware_major: int
+    firmware_minor: int
+
+
 @_packaged("sync")
 class SyncParams:
     # HOST_SYNC this many of its periods overdue: the node sends its status anyway, once (0 = never)
@@ -144,6 +150,7 @@ class NodeConfig:
     clock: ClockParams
     boot: BootParams
     heartbeat: HeartbeatParams
+    identity: IdentityParams
     sync: SyncParams
     watchdog: WatchdogParams
     limits: LimitParams
@@ -229,6 +236,7 @@ _SECTIONS: dict[str, type] = {
     "clock": ClockParams,
     "boot": BootParams,
     "heartbeat": HeartbeatParams,
+    "identity": IdentityParams,
     "sync": SyncParams,
     "watchdog": WatchdogParams,
     "limits": LimitParams,
@@ -342,6 +350,11 @@ def _validate(cfg: NodeConfig) -> None:
                       ("faults", "e2e_clear_after_s")):
         val = getattr(getattr(cfg, sec), name)
         r(s, val > 0, sec, name, val, "> 0 s")
+    ident = cfg.identity
+    r(s, 0 <= ident.firmware_major < 64, "identity", "firmware_major", ident.firmware_major,
+      "0 .. 63 (6 bit in NODE_IDENTITY_nn)")
+    r(s, 0 <= ident.firmware_minor < 256, "identity", "firmware_minor", ident.firmware_minor,
+      "0 .. 255 (8 bit in NODE_IDENTITY_nn)")
     fb = cfg.sync.status_fallback_after_periods
     r(s, fb == 0 or 1.0 < fb < 2.0, "sync", "status_fallback_after_periods", fb,
       "0 (off) or between 1 and 2 SYNC periods (after the SYNC that is due, before the next)")

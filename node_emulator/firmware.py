@@ -26,8 +26,10 @@ import can
 
 from dbc.names import (
     ESTOP,
+    IDENTIFY,
     NMT,
     PRESSURE_MAX_KPA,
+    PROTOCOL_VERSION,
     SYNC,
     EmcyErrorCode,
     FaultFlag,
@@ -35,6 +37,7 @@ from dbc.names import (
     NodeState,
     emcy_name,
     heartbeat_name,
+    identity_name,
     muscle_slot,
     status_name,
 )
@@ -88,16 +91,21 @@ class NodeFirmware:
         # This node's clamp: its muscle's limits from the arm description, else the [limits] defaults.
         self._min_kpa, self._max_kpa = cfg.limits_of(nn)
         self._hold_after_s, self._safe_after_s = cfg.watchdog.hold_after_s, cfg.watchdog.safe_after_s
-        self._accept = (ESTOP, NMT, SYNC, self.targets_message)
+        self._accept = (ESTOP, NMT, SYNC, IDENTIFY, self.targets_message)
         self.accept_ids: frozenset[int] = frozenset(proto.message(name).frame_id for name in self._accept)
         self.tx_ids: frozenset[int] = frozenset(
-            proto.message(name(nn)).frame_id for name in (status_name, heartbeat_name, emcy_name))
+            proto.message(name(nn)).frame_id for name in (status_name, heartbeat_name, emcy_name,
+                                                          identity_name))
         self._new_comms()
         pressure = proto.message(status_name(nn)).get_signal_by_name("pressure")
         self._status_max_kpa = float(pressure.maximum) if pressure.maximum is not None else PRESSURE_MAX_KPA
         # the EMCY inhibit time the bus budget assumes (the DBC's GenMsgDelayTime); 0 if it gives none
         self.emcy_inhibit_s = proto.min_interval_s(emcy_name(nn)) or 0.0
-        self.sent: dict[str, int] = {"status": 0, "heartbeat": 0, "emcy": 0, "status_fallback": 0}
+        self.sent: dict[str, int] = {"status": 0, "heartbeat": 0, "emcy": 0, "status_fallback": 0,
+                                     "identity": 0}
+        ident = cfg.identity
+        self._identity_values = {"protocol": PROTOCOL_VERSION, "firmware_major": ident.firmware_major,
+                                 "firmware_minor": ident.firmware_minor}
         # a SYNC this long overdue and the status goes out anyway, once ([sync] in node_params.toml)
         self._sync_fallback_s = cfg.sync.status_fallback_after_periods * (proto.period_s(SYNC) or 0.0)
         # (local time, from, to, why), the most recent transitions: what a debugger looks at first.
@@ -113,6 +121,7 @@ class NodeFirmware:
         self._status_tx = proto.sender(status_name(nn))
         self._heartbeat_tx = proto.sender(heartbeat_name(nn))
         self._emcy_tx = proto.sender(emcy_name(nn))
+        self._identity_tx = proto.sender(identity_name(nn))
 
     def halt(self) -> None:
         """Power loss: the firmware stops and the valve solenoids de-energise (valve closed)."""
@@ -232,6 +241,9 @@ class NodeFirmware:
             node_id = int(frame.signals["node_id"])
             if node_id in (0, self.nn):
                 self._on_nmt(NmtCommand(int(frame.signals["command"])), local, t)
+        elif kind == "HOST_IDENTIFY":
+            if int(frame.signals["node_id"]) in (0, self.nn):
+                self._identity(t)
         elif kind == "HOST_ESTOP" and self.state in (NodeState.PRE_OPERATIONAL, NodeState.OPERATIONAL):
             self._enter(NodeState.SAFE, local, f"HOST_ESTOP reason {int(frame.signals['reason'])}")
 
@@ -335,6 +347,12 @@ class NodeFirmware:
         self.sent["heartbeat"] += 1
         period = self.cfg.heartbeat.period_s
         self.next_heartbeat_local = max(self.next_heartbeat_local + period, local)
+
+    def _identity(self, t: float) -> None:
+        """The answer to HOST_IDENTIFY: in every state after BOOT, as CANopen LSS answers in any NMT state
+        (commissioning asks before it starts the nodes)."""
+        self.outbox.append((self.i, self._identity_tx.encode(self._identity_values, t)))
+        self.sent["identity"] += 1
 
     def _emcy(self, code: EmcyErrorCode, t: float) -> None:
         self.outbox.append((self.i, self._emcy_tx.encode({"error_code": int(code),

@@ -1,7 +1,7 @@
 """Render ``dbc/umarm.dbc`` from the protocol table ``dbc/table.py``.
 
 The DBC is the committed file that everything loads at run time; the table is where the protocol's
-facts are written, once (80 near-identical messages, 24 nodes x 3 node messages, are easy to get wrong
+facts are written, once (105 near-identical messages, 24 nodes x 4 node messages, are easy to get wrong
 by hand). Run ``python -m tools.gen_dbc`` after changing the table, then commit the regenerated DBC.
 ``tests/protocol`` checks that the committed file equals this script's output, so the two cannot drift.
 """
@@ -15,6 +15,7 @@ from dbc.table import (
     BITRATE,
     CONTROL_RATE_HZ,
     E2E_MAX_CRC_ERRORS_PER_NODE,
+    PROTOCOL_VERSION,
     VALUE_TABLES,
     VALVES,
     messages,
@@ -41,7 +42,7 @@ def _quote(text: str) -> str:
 
 def render() -> str:
     msgs = messages()
-    lines = ['VERSION "umarm-1"', "", "", "NS_ :"]
+    lines = [f'VERSION "umarm-{PROTOCOL_VERSION}"', "", "", "NS_ :"]
     for kw in ("NS_DESC_", "CM_", "BA_DEF_", "BA_", "VAL_", "BA_DEF_DEF_", "VAL_TABLE_", "BO_TX_BU_"):
         lines.append(f"\t{kw}")
     lines += ["", "BS_:", "", "BU_: HOST " + " ".join(VALVES), ""]

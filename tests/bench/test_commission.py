@@ -13,6 +13,8 @@ import json
 
 import pytest
 
+from dbc.names import PROTOCOL_VERSION
+from node_emulator.config import load_config
 from tools.cli import main
 
 SCENARIOS = "bench/scenarios/commission"
@@ -39,6 +41,9 @@ def test_the_nominal_bench_passes_every_node(capsys: pytest.CaptureFixture[str])
           f"{max(rise) * 1e3:.0f} ms, offsets {min(r['offset_kpa'] for r in rows):.1f}.."
           f"{max(r['offset_kpa'] for r in rows):.1f} kPa, motion/model {min(ratio):.2f}..{max(ratio):.2f}")
     assert all(r["heartbeats"] >= 2 and r["state"] == "PRE_OPERATIONAL" for r in rows)
+    fw = load_config().identity
+    assert {(r["protocol"], r["firmware"]) for r in rows} == {(PROTOCOL_VERSION,
+                                                               f"{fw.firmware_major}.{fw.firmware_minor}")}
     assert all(r["tested_motion"] and r["rise_s"] and r["fall_s"] for r in rows)
     assert all(abs(r["step_error_kpa"]) < 3.0 for r in rows)
     assert rep["duration_s"] < 10.0

@@ -61,7 +61,7 @@ def test_bus_report_at_150_hz_and_1_mbit(capsys) -> None:
     assert rc == 0
     assert list(rep) == ["bitrate", "rate_hz", "total_load", "deadlines_met", "messages"]
     assert rep["total_load"] <= 0.5 and rep["deadlines_met"] is True
-    assert len(rep["messages"]) == 80
+    assert len(rep["messages"]) == 105
     for m in rep["messages"]:
         assert list(m) == ["name", "frame_id", "dlc", "period_ms", "frame_bits", "load", "wcrt_ms"]
         assert m["wcrt_ms"] <= m["period_ms"]
@@ -69,6 +69,7 @@ def test_bus_report_at_150_hz_and_1_mbit(capsys) -> None:
     assert by_name["NODE_STATUS_01"]["frame_bits"] == 95
     assert by_name["HOST_SYNC"]["period_ms"] == pytest.approx(1000 / 150)
     assert by_name["HOST_ESTOP"]["period_ms"] == 20.0  # sporadic: minimum inter-arrival time
+    assert by_name["NODE_IDENTITY_24"]["period_ms"] == by_name["HOST_IDENTIFY"]["period_ms"] == 2000.0
     # The per-cycle part is the CONVENTIONS.md figure: 24x95 + 5x135 + 135 = 3090 bits -> 46.35 %.
     cyc = sum(m["load"] for m in rep["messages"] if m["period_ms"] == pytest.approx(1000 / 150))
     assert cyc == pytest.approx(3090 * 150 / 1e6)

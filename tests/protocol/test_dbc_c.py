@@ -103,7 +103,7 @@ def test_c_and_python_encodings_are_byte_identical(proto, harness: Path) -> None
     assert len(out) == 2 * len(cases)
     assert out[0::2] == expected_pack
     assert out[1::2] == expected_unpack
-    assert len(cases) == 14 * 80
+    assert len(cases) == 14 * 105
 
 
 def test_dbc_c_reports_unwritable_output(tmp_path: Path, capsys) -> None:

@@ -20,9 +20,9 @@ def test_committed_dbc_is_the_generator_output(dbc_text: str) -> None:
     assert dbc_text == gen_dbc.render(), "dbc/umarm.dbc drifted from tools/gen_dbc.py: rerun the generator"
 
 
-def test_eighty_messages_with_senders_and_nodes(proto) -> None:
+def test_105_messages_with_senders_and_nodes(proto) -> None:
     db = proto.db
-    assert len(db.messages) == 3 + 24 + 5 + 24 + 24
+    assert len(db.messages) == 4 + 24 + 5 + 24 + 24 + 24
     assert [n.name for n in db.nodes] == ["HOST"] + [f"VALVE_{nn:02d}" for nn in range(1, 25)]
     for m in db.messages:
         assert len(m.senders) == 1
@@ -47,6 +47,7 @@ def test_ids_and_dlcs_match_the_conventions_table(proto) -> None:
         "HOST_ESTOP": (0x000, rows["HOST_ESTOP"][1]),
         "HOST_NMT": (0x001, rows["HOST_NMT"][1]),
         "HOST_SYNC": (0x080, rows["HOST_SYNC"][1]),
+        "HOST_IDENTIFY": (0x7E5, rows["HOST_IDENTIFY"][1]),
     }
     for k in range(1, 6):
         expected[f"HOST_TARGETS_{k}"] = (0x0FF + k, rows["HOST_TARGETS_1..5"][1])
@@ -54,6 +55,7 @@ def test_ids_and_dlcs_match_the_conventions_table(proto) -> None:
         expected[f"NODE_EMCY_{nn:02d}"] = (0x080 + nn, rows["NODE_EMCY_nn"][1])
         expected[f"NODE_STATUS_{nn:02d}"] = (0x180 + nn, rows["NODE_STATUS_nn"][1])
         expected[f"NODE_HEARTBEAT_{nn:02d}"] = (0x700 + nn, rows["NODE_HEARTBEAT_nn"][1])
+        expected[f"NODE_IDENTITY_{nn:02d}"] = (0x740 + nn, rows["NODE_IDENTITY_nn"][1])
     got = {m.name: (m.frame_id, m.length) for m in proto.db.messages}
     assert got == expected
 
@@ -61,7 +63,8 @@ def test_ids_and_dlcs_match_the_conventions_table(proto) -> None:
 def test_periods_and_send_types(proto) -> None:
     for m in proto.db.messages:
         attrs = m.dbc.attributes
-        if m.name in ("HOST_ESTOP", "HOST_NMT") or m.name.startswith("NODE_EMCY"):
+        if m.name in ("HOST_ESTOP", "HOST_NMT", "HOST_IDENTIFY") or m.name.startswith(("NODE_EMCY",
+                                                                                       "NODE_IDENTITY")):
             assert attrs["GenMsgSendType"].value == 1 and m.cycle_time in (None, 0), m.name
             assert attrs["GenMsgDelayTime"].value > 0, m.name
         elif m.name.startswith("NODE_HEARTBEAT"):

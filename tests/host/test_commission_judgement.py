@@ -1,4 +1,5 @@
-"""``host.commission_checks.listen_suspects``: which IDs the listening phase calls silent or doubled.
+"""Commissioning's listen phase judged: ``listen_suspects`` (which IDs are silent or doubled) and
+``judge_identity`` (the answer to HOST_IDENTIFY).
 
 Pure numbers in, node numbers out: the heartbeat counts and E2E error counts a ``Recorder`` holds after
 the silent listen of ``umarm commission`` (the bench runs of tests/bench/test_commission.py show the same
@@ -9,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from host.commission_checks import listen_suspects
+from dbc.names import PROTOCOL_VERSION
+from host.commission_checks import NodeResult, judge_identity, listen_suspects
 
 
 def _counts(**per_node: int) -> np.ndarray:
@@ -38,3 +40,20 @@ def test_counter_errors_without_a_silent_id_are_not_a_doubled_id() -> None:
 
 def test_the_nominal_bus_has_no_suspects() -> None:
     assert listen_suspects(_counts(), np.zeros(24, dtype=int)) == ([], [])
+
+
+def test_an_identity_with_the_hosts_protocol_passes_and_an_odd_firmware_is_noted() -> None:
+    r = NodeResult(3)
+    judge_identity(r, (PROTOCOL_VERSION, 1, 3), "1.4", PROTOCOL_VERSION)
+    assert r.passed and (r.protocol, r.firmware) == (PROTOCOL_VERSION, "1.3")
+    assert r.notes == ["firmware 1.3, most nodes run 1.4"]
+
+
+def test_another_protocol_or_no_answer_fails() -> None:
+    old = NodeResult(4)
+    judge_identity(old, (1, 0, 9), "1.4", 2)
+    assert old.problems == ["speaks protocol umarm-1, the host's DBC is umarm-2: update its firmware (or the "
+                            "host)"]
+    mute = NodeResult(5)
+    judge_identity(mute, None, "1.4", 2)
+    assert mute.problems == ["no answer to HOST_IDENTIFY: firmware older than protocol umarm-2?"]
