@@ -154,7 +154,8 @@ def run_method(arm: ArmModel, task: Task, method: str, run_dir: Path, progress: 
     if mismatch is not None and not mismatch.nominal:
         cfg = replace(cfg, residuals=replace(cfg.residuals, enabled=False))
         scenario = Scenario(name=f"plant {mismatch.preset}, seed {mismatch.seed}", plant=mismatch)
-    strategy = GlobalDeCompliance(arm, solver).start() if method == "global" else None
+    strategy = (GlobalDeCompliance(arm, solver, margin=cfg.controller.ic.margin).start() if method == "global"
+                else None)
     try:
         if strategy is not None:
             cfg = replace(cfg, controller=replace(cfg.controller, compliance_update=strategy))

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from experiments.ic_solvers import SolverConfig
+from host.controller.ic import IcConfig
 from host.controller.reference_model import ReferenceState
 from host.model import ArmModel
 from umarm_errors import UmarmError
@@ -99,8 +100,12 @@ class GlobalStats:
 class GlobalDeCompliance:
     """``ControllerConfig.compliance_update`` for the global baseline; use as a context manager."""
 
-    def __init__(self, arm: ArmModel, cfg: SolverConfig | None = None, gravity: bool = True) -> None:
+    def __init__(self, arm: ArmModel, cfg: SolverConfig | None = None, gravity: bool = True,
+                 margin: float = IcConfig.margin) -> None:
+        """``margin``: the fraction of each pressure range kept free inside the controller's limits (the
+        IC step's own margin, so both methods search the same band)."""
         self.arm_source = str(arm.morph.source)
+        self.margin = float(margin)
         self.cfg = cfg or SolverConfig()
         self.gravity = gravity
         self.stats = GlobalStats()
@@ -134,7 +139,8 @@ class GlobalDeCompliance:
 
     def __call__(self, ref: ReferenceState, C_d: np.ndarray, weights: np.ndarray, lo: np.ndarray,
                  hi: np.ndarray) -> np.ndarray | None:
-        """Non-blocking: the newest solution if one arrived (else None); a new problem whenever idle."""
+        """Non-blocking: the newest solution if one arrived (else None); a new problem whenever idle,
+        in the band ``margin`` inside the limits [lo, hi]."""
         conn = self._conn
         if conn is None:
             raise UmarmError("global baseline: compliance update called before start()")
@@ -149,7 +155,8 @@ class GlobalDeCompliance:
             self.stats.solve_s.append(float(solve_s))
             self.stats.generations.append(int(generations))
         if not self._pending:
-            conn.send((ref.q.copy(), np.array(C_d, float), np.array(weights, float), lo.copy(), hi.copy()))
+            inset = self.margin * (hi - lo)
+            conn.send((ref.q.copy(), np.array(C_d, float), np.array(weights, float), lo + inset, hi - inset))
             self._pending = True
             self.stats.requests += 1
         return u

@@ -29,7 +29,7 @@ from experiments.batch_compliance import affine_compliance, relative_errors
 from experiments.sampling import pressure_band
 from host.controller import compliance_error
 from host.controller.ic import IcConfig, ic_step
-from host.controller.ik import IkConfig, ik_step
+from host.controller.ik import IkConfig, JointTip, ik_step
 from host.controller.reference_model import evaluate_reference
 from host.model import ArmModel, vec_sym3
 from host.model.kinematics import tip_jacobian
@@ -127,9 +127,8 @@ def iterative_solve(arm: ArmModel, q0: np.ndarray, u0: np.ndarray, target: Targe
                 break
         if n == cfg.max_steps:
             break
-        ik = ik_step(ref.q, ref.tip, ref.J, target.x, arm.q_min, arm.q_max, cfg.ik, q_n)
-        ic = ic_step(ref.u, ref.c_vec, c_t, UNIT_WEIGHTS, ref.J_c, ref.T_pairs, ref.t_offset, ref.volumes,
-                     arm.p_min, arm.p_max, cfg.ic)
+        ik = ik_step(ref, target.x, arm.q_min, arm.q_max, cfg.ik, q_n)
+        ic = ic_step(ref, c_t, UNIT_WEIGHTS, arm.p_min, arm.p_max, cfg.ic)
         base = (ref, ik, ic, e_x, e_c)
         alpha = min(1.0, 2.0 * alpha) if n else 1.0
         q, u = ref.q + alpha * ik.dq, ref.u + alpha * ic.du
@@ -145,7 +144,7 @@ def ik_to(arm: ArmModel, q0: np.ndarray, x: np.ndarray, cfg: SolverConfig) -> np
         pose = arm.chain.pose(q)
         if np.linalg.norm(x - pose.tip) < 0.1 * cfg.tol_x_m:
             break
-        q = q + ik_step(q, pose.tip, tip_jacobian(pose), x, arm.q_min, arm.q_max, cfg.ik, q_n).dq
+        q = q + ik_step(JointTip(q, pose.tip, tip_jacobian(pose)), x, arm.q_min, arm.q_max, cfg.ik, q_n).dq
     return q
 
 

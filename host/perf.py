@@ -82,25 +82,9 @@ def measure(
         "model_eval_us_median": timed(lambda: arm.evaluate(q_r, p_full)),
         "reference_eval_us_median": timed(lambda: evaluate_reference(arm, q_r, u_r)),
         "ik_step_us_median": timed(
-            lambda: ik_step(
-                q_r, ref.tip, ref.J, x_d, arm.q_min, arm.q_max, cfg.ik, ctl.q_neutral, np.ones(12)
-            )
+            lambda: ik_step(ref, x_d, arm.q_min, arm.q_max, cfg.ik, ctl.q_neutral, np.ones(12))
         ),
-        "ic_step_us_median": timed(
-            lambda: ic_step(
-                u_r,
-                ref.c_vec,
-                vec(C_d),
-                w,
-                ref.J_c,
-                ref.T_pairs,
-                ref.t_offset,
-                ref.volumes,
-                ctl.p_lo,
-                ctl.p_hi,
-                cfg.ic,
-            )
-        ),
+        "ic_step_us_median": timed(lambda: ic_step(ref, vec(C_d), w, ctl.p_lo, ctl.p_hi, cfg.ic)),
         "measured_compliance_us_median": timed(lambda: arm.task_compliance(q_r, p_full)),
         "diagnose_us_median": timed(lambda: ctl.diagnose(out, Measurement(q, p))),
     }

@@ -25,12 +25,15 @@ PROTOCOL_MAX_KPA = PRESSURE_MAX_KPA  # HOST_TARGETS signal range (the protocol t
 
 
 class ComplianceUpdate(Protocol):
-    """Replaces the per-cycle IC step; for experiments only (the figure-8 global baseline), never in a file.
+    """How the controller moves its leading pressures each cycle: ``host.controller.ic.IcStep`` (one IC
+    step, the default) or a strategy an experiment plugs in (the figure-8 global baseline), never from a
+    file.
 
     Called once per cycle with the reference state the previous cycle left, the compliance target C_x,d
-    (3, 3), its weights (6,) and the 24-pressure band the reference pressures must stay in; returns new
-    leading pressures u (12,) Pa when it has an update, None to keep the current ones. It runs inside the
-    real-time loop, so it must not block (a slow solver runs elsewhere and is polled here).
+    (3, 3), its weights (6,) and the controller's pressure limits (24,) Pa (each strategy keeps its own
+    margin inside them); returns new leading pressures u (12,) Pa when it has an update, None to keep the
+    current ones. It runs inside the real-time loop, so it must not block (a slow solver runs elsewhere
+    and is polled here).
     """
 
     def __call__(self, ref: ReferenceState, C_d: np.ndarray, weights: np.ndarray, lo: np.ndarray,
@@ -56,7 +59,7 @@ class ControllerConfig:
     feedforward: bool = True  # model equilibrium pressures as feedforward (the paper had none)
     posture_energy_gain: float = 1.0  # scales the joint-energy posture signal fed to the IK null space
     measured_compliance_every: int = 1  # evaluate C_x at the measured state every n cycles (logging)
-    compliance_update: ComplianceUpdate | None = None  # None: the iterative IC step (the default)
+    compliance_update: ComplianceUpdate | None = None  # None: IcStep(ic), one IC step per cycle
     # "umarm": IK and IC step on the reference state (q_d, u_d), feedforward on; "paper": Algorithm 1 as
     # printed, IK and IC step from the measured (q, p) every cycle (host.controller.core explains both).
     mode: str = "umarm"

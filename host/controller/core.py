@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.controller import compiled
-from host.controller.config import ControllerConfig
+from host.controller.config import ComplianceUpdate, ControllerConfig
 from host.controller.dual_loop import DualLoop
-from host.controller.ic import ic_step
+from host.controller.ic import IcStep, ic_step
 from host.controller.ik import ik_step
 from host.controller.reference_model import ReferenceState, evaluate_reference
 from host.model.arm import LEADING_MUSCLES, ArmModel
@@ -106,6 +106,7 @@ class Controller:
         self.posture_weight = np.zeros(12)
         self.cycle = 0
         self.compliance_updates = 0  # cycles that changed the leading pressures (IC step or strategy)
+        self.compliance: ComplianceUpdate = cfg.compliance_update or IcStep(cfg.ic)
         self.started = False
         self._warm_up()
 
@@ -117,10 +118,9 @@ class Controller:
         if compiled.kernels() is None:
             return
         arm, cfg, ref = self.arm, self.cfg, self.ref
-        ik_step(ref.q, ref.tip, ref.J, ref.tip.copy(), arm.q_min, arm.q_max, cfg.ik, self.q_neutral,
+        ik_step(ref, ref.tip.copy(), arm.q_min, arm.q_max, cfg.ik, self.q_neutral,
                 self.posture_weight * cfg.posture_energy_gain)
-        ic_step(ref.u, ref.c_vec, ref.c_vec.copy(), np.ones(6), ref.J_c, ref.T_pairs, ref.t_offset,
-                ref.volumes, self.p_lo, self.p_hi, cfg.ic)
+        ic_step(ref, ref.c_vec.copy(), np.ones(6), self.p_lo, self.p_hi, cfg.ic)
         loops = DualLoop(cfg.loops, 12, self.p_lo, self.p_hi)  # a throwaway: the real one keeps its state
         e = ref.joint_energy
         ff = np.stack((e, e), axis=1)  # step passes the feedforward as column views (strided arrays):
@@ -189,39 +189,12 @@ class Controller:
 
         # IK and IC steps on the reference state
         x_d = self.task.x_d(t, self.origin)
-        ik = ik_step(
-            ref.q,
-            ref.tip,
-            ref.J,
-            x_d,
-            arm.q_min,
-            arm.q_max,
-            cfg.ik,
-            self.q_neutral,
-            self.posture_weight * cfg.posture_energy_gain,
-        )
+        ik = ik_step(ref, x_d, arm.q_min, arm.q_max, cfg.ik, self.q_neutral,
+                     self.posture_weight * cfg.posture_energy_gain)
         C_d, w, profile = self.task.c_d(t)
-        if cfg.compliance_update is None:
-            ic = ic_step(
-                ref.u,
-                ref.c_vec,
-                vec(C_d),
-                w,
-                ref.J_c,
-                ref.T_pairs,
-                ref.t_offset,
-                ref.volumes,
-                self.p_lo,
-                self.p_hi,
-                cfg.ic,
-            )
-            u_next = ref.u + ic.du
-            self.compliance_updates += 1
-        else:  # an experiment's strategy (e.g. the global baseline): its latest solution, if any
-            inset = cfg.ic.margin * (self.p_hi - self.p_lo)
-            u_new = cfg.compliance_update(ref, C_d, w, self.p_lo + inset, self.p_hi - inset)
-            u_next = ref.u if u_new is None else np.asarray(u_new, float)
-            self.compliance_updates += u_new is not None
+        u_new = self.compliance(ref, C_d, w, self.p_lo, self.p_hi)  # IcStep, or an experiment's strategy
+        u_next = ref.u if u_new is None else np.asarray(u_new, float)
+        self.compliance_updates += u_new is not None
         ref = evaluate_reference(arm, ref.q + ik.dq, u_next, cfg.gravity)
         self.ref = ref
 

@@ -16,10 +16,15 @@ Stored energy E = Σ p_i V_i is linear in u at fixed q, so its gradient is V_lea
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from host.controller import compiled
+from host.tasks.compliance import vec
+
+if TYPE_CHECKING:
+    from host.controller.reference_model import ReferenceState
 
 
 @dataclass(frozen=True)
@@ -64,21 +69,19 @@ def _max_feasible(x: np.ndarray, d: np.ndarray, tau: float) -> np.ndarray:
 
 
 def ic_step(
-    u: np.ndarray,
-    c_vec: np.ndarray,
+    ref: ReferenceState,
     c_target: np.ndarray,
     weights: np.ndarray,
-    J_c: np.ndarray,
-    T_pairs: np.ndarray,
-    t_offset: np.ndarray,
-    volumes: np.ndarray,
     p_min: np.ndarray,
     p_max: np.ndarray,
     cfg: IcConfig,
 ) -> IcResult:
-    """u, t_offset: (12,) Pa; c_vec, c_target, weights: (6,); J_c (6, 12) per Pa; T_pairs (12, 12);
-    volumes (24,) m³ in muscle order; p_min, p_max (24,) Pa in muscle order."""
+    """One step of the leading pressures ``ref.u`` toward the compliance ``c_target`` (6,) with
+    ``weights`` (6,), inside [p_min, p_max] (24,) Pa in muscle order; the rest (compliance vector, its
+    Jacobian, trailing map and offset, volumes) is read from ``ref``."""
     k = compiled.kernels()
+    u, c_vec, J_c, T_pairs = ref.u, ref.c_vec, ref.J_c, ref.T_pairs
+    t_offset, volumes = ref.t_offset, ref.volumes
     if (k is not None and u.shape == t_offset.shape == (12,) and c_vec.shape == c_target.shape
             == weights.shape == (6,) and J_c.shape == (6, 12) and T_pairs.shape == (12, 12)
             and volumes.shape == p_min.shape == p_max.shape == (24,)):
@@ -89,23 +92,20 @@ def ic_step(
         )
         if ok:
             return IcResult(du=du, error=e, energy_grad=gE)
-    return ic_step_numpy(u, c_vec, c_target, weights, J_c, T_pairs, t_offset, volumes, p_min, p_max, cfg)
+    return ic_step_numpy(ref, c_target, weights, p_min, p_max, cfg)
 
 
 def ic_step_numpy(
-    u: np.ndarray,
-    c_vec: np.ndarray,
+    ref: ReferenceState,
     c_target: np.ndarray,
     weights: np.ndarray,
-    J_c: np.ndarray,
-    T_pairs: np.ndarray,
-    t_offset: np.ndarray,
-    volumes: np.ndarray,
     p_min: np.ndarray,
     p_max: np.ndarray,
     cfg: IcConfig,
 ) -> IcResult:
     """:func:`ic_step` in numpy: the reference for the compiled kernel and its fallback."""
+    u, c_vec, J_c, T_pairs = ref.u, ref.c_vec, ref.J_c, ref.T_pairs
+    t_offset, volumes = ref.t_offset, ref.volumes
     inset = cfg.margin * (p_max - p_min)
     lo = p_min + inset
     span = (p_max - inset) - lo
@@ -138,3 +138,15 @@ def ic_step_numpy(
         d *= cfg.max_step / peak
     alpha = _max_feasible(x, np.concatenate((d, Th @ d)), cfg.boundary_fraction)
     return IcResult(du=np.repeat(alpha, 2) * d * s_u, error=e, energy_grad=gE)
+
+
+@dataclass(frozen=True)
+class IcStep:
+    """The controller's default ``ComplianceUpdate``: one iterative IC step per cycle from the reference
+    state (the paper's Algorithm 1, line 6), always an update."""
+
+    cfg: IcConfig
+
+    def __call__(self, ref: ReferenceState, C_d: np.ndarray, weights: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray) -> np.ndarray:
+        return ref.u + ic_step(ref, vec(C_d), weights, lo, hi, self.cfg).du

@@ -14,10 +14,32 @@ are relaxed toward the neutral posture q_n, which has the larger feasible stiffn
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from host.controller import compiled
+
+
+class TipState(Protocol):
+    """What an IK step reads of a state: the joint angles q (12,), the tip position there (3,) and its
+    Jacobian J (3, 12). A ``ReferenceState`` is one; ``JointTip`` makes one from a plain pose."""
+
+    @property
+    def q(self) -> np.ndarray: ...
+
+    @property
+    def tip(self) -> np.ndarray: ...
+
+    @property
+    def J(self) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class JointTip:
+    q: np.ndarray
+    tip: np.ndarray
+    J: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -46,9 +68,7 @@ def limit_barrier_grad(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> n
 
 
 def ik_step(
-    q: np.ndarray,
-    x: np.ndarray,
-    J: np.ndarray,
+    state: TipState,
     x_d: np.ndarray,
     q_min: np.ndarray,
     q_max: np.ndarray,
@@ -56,7 +76,9 @@ def ik_step(
     q_neutral: np.ndarray,
     posture_weight: np.ndarray | None = None,
 ) -> IkResult:
+    """One step from ``state`` toward the tip target ``x_d`` (3,), inside [q_min, q_max]."""
     k = compiled.kernels()
+    q, x, J = state.q, state.tip, state.J
     n = q.shape[0]
     if k is not None and q.ndim == 1 and J.shape == (3, n) and x.shape == x_d.shape == (3,):
         use_posture = posture_weight is not None and cfg.posture_gain > 0.0
@@ -67,13 +89,11 @@ def ik_step(
         )
         if ok:
             return IkResult(dq=dq, error=e)
-    return ik_step_numpy(q, x, J, x_d, q_min, q_max, cfg, q_neutral, posture_weight)
+    return ik_step_numpy(state, x_d, q_min, q_max, cfg, q_neutral, posture_weight)
 
 
 def ik_step_numpy(
-    q: np.ndarray,
-    x: np.ndarray,
-    J: np.ndarray,
+    state: TipState,
     x_d: np.ndarray,
     q_min: np.ndarray,
     q_max: np.ndarray,
@@ -82,6 +102,7 @@ def ik_step_numpy(
     posture_weight: np.ndarray | None = None,
 ) -> IkResult:
     """:func:`ik_step` in numpy: the reference for the compiled kernel and its fallback."""
+    q, x, J = state.q, state.tip, state.J
     e = x_d - x
     # Weighted least norm: weight grows like the barrier's second derivative near a limit.
     rng = q_max - q_min

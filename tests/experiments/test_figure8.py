@@ -33,7 +33,7 @@ def test_de_worker_returns_a_banded_solution_that_beats_the_start() -> None:
     C_d, w, _ = task.c_d(task.compliance.times_s[-1] + 1.0)
     span = ARM.p_max - ARM.p_min
     lo, hi = ARM.p_min + 0.1 * span, ARM.p_max - 0.1 * span
-    with GlobalDeCompliance(ARM, SolverConfig(de_maxiter=20, de_popsize=5)) as de:
+    with GlobalDeCompliance(ARM, SolverConfig(de_maxiter=20, de_popsize=5), margin=0.0) as de:
         assert de(ref, C_d, w, lo, hi) is None  # first call only submits: never blocks the loop
         deadline = time.monotonic() + 60.0
         u = None

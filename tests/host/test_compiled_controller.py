@@ -51,11 +51,12 @@ def test_kernels_are_loaded() -> None:
 def test_ik_step_equals_numpy(posture: bool) -> None:
     cfg = IkConfig(max_step_rad=0.05)
     for rng, q, _u, ref in states():
+        assert np.array_equal(ref.q, q)
         x_d = ref.tip + rng.normal(0.0, 0.02, 3)
         w = rng.uniform(0.0, 5.0, 12) if posture else None
         q_n = rng.uniform(0.2 * ARM.q_min, 0.2 * ARM.q_max)
-        a = ik_step(q, ref.tip, ref.J, x_d, ARM.q_min, ARM.q_max, cfg, q_n, w)
-        b = ik_step_numpy(q, ref.tip, ref.J, x_d, ARM.q_min, ARM.q_max, cfg, q_n, w)
+        a = ik_step(ref, x_d, ARM.q_min, ARM.q_max, cfg, q_n, w)
+        b = ik_step_numpy(ref, x_d, ARM.q_min, ARM.q_max, cfg, q_n, w)
         close(a.dq, b.dq, "dq")
         close(a.error, b.error, "error")
 
@@ -69,9 +70,9 @@ def test_ic_step_equals_numpy(max_step: float) -> None:
         C_d = np.diag(1.0 / stiff)
         w = rng.uniform(0.0, 1.0, 6)
         w[rng.integers(0, 6)] = 0.0
-        a = ic_step(u, ref.c_vec, vec(C_d), w, ref.J_c, ref.T_pairs, ref.t_offset, ref.volumes, lo, hi, cfg)
-        b = ic_step_numpy(u, ref.c_vec, vec(C_d), w, ref.J_c, ref.T_pairs, ref.t_offset, ref.volumes, lo, hi,
-                          cfg)
+        assert np.array_equal(ref.u, u)
+        a = ic_step(ref, vec(C_d), w, lo, hi, cfg)
+        b = ic_step_numpy(ref, vec(C_d), w, lo, hi, cfg)
         close(a.du, b.du, "du")
         close(a.error, b.error, "error")
         close(a.energy_grad, b.energy_grad, "energy_grad")

@@ -67,7 +67,7 @@ def test_null_space_step_lowers_energy_without_changing_compliance() -> None:
     u = rng.uniform(150e3, 250e3, 12)
     ref = evaluate_reference(ARM, q, u)
     w = np.array([1.0, 1.0, 0.0, 1.0, 0.0, 0.0])
-    args = (u, ref.c_vec, ref.c_vec, w, ref.J_c, ref.T_pairs, ref.t_offset, ref.volumes, ARM.p_min, ARM.p_max)
+    args = (ref, ref.c_vec, w, ARM.p_min, ARM.p_max)
     du = ic_step(*args, IcConfig(energy_gain=0.02, max_step=1.0)).du
     du0 = ic_step(*args, IcConfig(energy_gain=0.0, max_step=1.0)).du  # barrier part only
     grad_e = ref.volumes[0::2] + ref.T_pairs.T @ ref.volumes[1::2]
