@@ -23,6 +23,7 @@ they are counted (``echoes_ignored``) and never fed into the wire model a second
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections.abc import Callable
@@ -187,6 +188,18 @@ class BenchRunner:
         # The trace's one clock: this process's monotonic clock in seconds since the runner was made,
         # stamped on arrival and on send (a received frame's own timestamp is the sender's clock).
         self._trace_t0 = time.monotonic()
+
+    @staticmethod
+    def freeze_heap() -> None:
+        """For a process that is the bench and nothing else, once start-up is over and before the host
+        is started: what start-up built (the MuJoCo model, numba dispatchers, the DBC and its codecs)
+        lives for the whole run, and left to the collector each gen-2 pass walks all of it -- 28..107 ms
+        a pass, measured with gc.callbacks in hil_tests/test_hil_realtime.py's bench, one of them inside
+        the paced loop (the bench 80..94 ms behind, every node lost) once protocol umarm-2 had grown the
+        DBC. Collected once, then frozen, as the host does after its start-up (host.realtime). Not for a
+        bench inside another program: freezing is process-wide."""
+        gc.collect()
+        gc.freeze()
 
     def step(self) -> None:
         arm, bus, trace = self.arm, self.bus, self.trace

@@ -207,6 +207,7 @@ def bench_child_main(spec_path: str) -> int:
 
             trace = CanTrace(Path(spec["trace_path"]))
         runner = BenchRunner(emulated, bus, sender, trace)
+        runner.freeze_heap()  # before "ready": the parent starts the host after it
         print("ready", flush=True)
         # nothing else goes down the pipe: nobody reads it any more, and a full pipe would block us
         sys.stdout.flush()

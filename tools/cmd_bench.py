@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
     sender = MocapSender(pose[1], pose[0]) if pose else None
     trace = CanTrace(out / "bench_trace.asc") if out else None
     runner = BenchRunner(arm, bus, sender, trace)
+    runner.freeze_heap()  # before the line harnesses wait for: no host frames queue meanwhile
     interrupted = False
     restore_sigterm = _sigterm_as_ctrl_c()  # before the line below: a harness may SIGTERM right after it
     try:
