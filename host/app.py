@@ -19,6 +19,10 @@ decides anything).
 
 Exit codes: 0 task finished or stopped by a signal; 3 safe stop on a fault; 2 bad input or start-up
 failure (raised as UmarmError before the loop, printed by the CLI).
+
+This module is the loop and what wires it; the pieces it calls each have their own: phase 1
+``host.startup``, the pairs out of the loop ``host.pair_isolation``, phase 3 ``host.safe_stop``, the
+report ``host.run_summary``.
 """
 
 from __future__ import annotations
@@ -42,30 +46,26 @@ from host.config import HostConfig
 from host.controller.core import Controller, ControllerFaultError, Measurement, StepOutput
 from host.metrics import RunMetrics
 from host.model.arm import ArmModel
+from host.pair_isolation import PairIsolation
 from host.pose_source import PoseSource
 from host.realtime import CycleProbe, ProcessMeasures, SlackCollector
 from host.residuals import ResidualFault, ResidualMonitor
+from host.run_summary import host_summary
 from host.runlog.can_trace import CanTrace
 from host.runlog.run_folder import RunFolder
 from host.runlog.state_log import StateLog
 from host.runlog.summary import write_summary
+from host.safe_stop import safe_stop
 from host.scheduler import TIMING_HI_NS, TIMING_LO_NS, Scheduler, Tick
-from host.stop_sequence import balanced_targets, pair_mask, stop_duration_s
+from host.startup import start_up
 from host.streaming import Quantiles
-from host.supervision import NodeSupervisor, node_fault_report, state_name
-from host.tasks.reach import check_reachable
+from host.supervision import NodeSupervisor, state_name
 from host.tasks.spec import Task
 from umarm_errors import UmarmError
 
 EXIT_OK = 0
 EXIT_SAFE_STOP = 3
-NMT_RETRY_S = 0.2
 RESIDUAL_SETTLE_S = 1.0  # the residual monitor pauses this long after a pair was out of the loop
-SAFE_ANSWER_S = 0.05  # after ENTER_SAFE: SYNC on the cycle grid this long, so the nodes' answers are traced
-
-
-class StartupError(UmarmError):
-    """The configured nodes or the pose stream did not come up in time."""
 
 
 @dataclass
@@ -82,7 +82,7 @@ class _Flags:
 
 
 class HostApp:
-    """Wires the parts together; owns nothing but the loop. ``run()`` returns the exit code."""
+    """Wires the parts together and runs the loop; ``run()`` returns the exit code."""
 
     def __init__(
         self,
@@ -124,7 +124,7 @@ class HostApp:
         # paper's mode leaves gravity out of its K_q).
         self.residuals = (ResidualMonitor(arm, cfg.residuals, 1.0 / rate_hz, gravity=True)
                           if cfg.residuals.enabled and not listen_only else None)
-        self._suspect_pairs: set[int] = set()  # pairs the residual monitor took out of the loop (isolate)
+        self.isolation = PairIsolation(cfg.supervision, cfg.controller.ramp_s, self.log_event)
         self._residual_quiet_until = -np.inf  # host time until which the monitor judges no pair
         # host.realtime, real time only (``umarm host``): the [realtime] measures, applied by run(); the
         # per-cycle attribution of slow cycles; the collector run in each cycle's slack
@@ -149,14 +149,10 @@ class HostApp:
         self.p_cmd_pa = np.full(24, np.nan)
         self.run_cycles = 0
         self.step_ns = Quantiles(TIMING_LO_NS, TIMING_HI_NS)  # controller step alone (IK + IC + PID)
-        self._tick_cycle = 0  # cycle number of the current tick (a stop's first frames use it)
-        # hold-others (a lost node) or residual isolate: pair r -> (time it was taken out, the pair's last
-        # two commands in Pa, how long they are held before the ramp)
-        self._isolated: dict[int, tuple[float, np.ndarray, float]] = {}
+        self.tick_cycle = 0  # cycle number of the current tick (a stop's first frames use it)
         self._tx_fail_cycles = 0  # consecutive cycles in which the bus refused frames
         self.stop_frames_refused: list[str] = []  # stop frames (HOST_ESTOP, NMT ENTER_SAFE) the bus refused
         self.stop_unconfirmed: list[int] = []  # nodes not reporting SAFE/FAULT after the stop frames
-        self._rejoining: dict[int, tuple[float, np.ndarray]] = {}  # pair -> (rejoin time, targets then)
         self.stop_sequence: dict[str, Any] | None = None  # the balanced stop, for the summary
 
     # -- clock -------------------------------------------------------------------------------------
@@ -165,7 +161,7 @@ class HostApp:
         assert self._loop is not None, "the host's clock runs only inside run_async"
         return self._loop.time() - self.t_start
 
-    async def _tick(self) -> Tick:
+    async def tick(self) -> Tick:
         """The next deadline of the cycle grid, with every frame received by then handled."""
         tick = await self.sched.wait()
         self.io.catch_up()
@@ -181,7 +177,7 @@ class HostApp:
         if echo:
             print(f"umarm host: {text}", file=sys.stderr)
 
-    def _drain_supervisor_events(self) -> None:
+    def drain_supervisor_events(self) -> None:
         for ev in self.sup.take_events():
             node = f"VALVE_{ev.node:02d}" if ev.node else "-"
             self.log_event(f"{ev.kind:9s} {node}: {ev.detail}", echo=ev.kind in ("lost", "emcy", "recovered"))
@@ -221,7 +217,7 @@ class HostApp:
             try:
                 if self.listen_only:
                     self.stop = await self._listen()
-                elif await self._startup():
+                elif await start_up(self):
                     self.phase = "run"
                     self.stop = await self._run_loop()
                 else:
@@ -232,7 +228,7 @@ class HostApp:
                 # bad task for this pose, nodes or pose missing: safe the bus, then report (exit 2)
                 self.stop = Stop(f"start-up failed: {exc}", None, 2)
                 self.stop_at_s = self.now()
-                await self._safe_stop()
+                await safe_stop(self)
                 raise
             except Exception as exc:  # internal error (or a bus failure mid-run): stop safely, log the cause
                 self.stop = Stop(
@@ -242,7 +238,7 @@ class HostApp:
             if self.stop is not None:
                 self.stop_at_s = self.now()
             if self.stop is not None and self.stop.exit_code != 2:
-                await self._safe_stop()
+                await safe_stop(self)
             return self.stop.exit_code if self.stop else EXIT_OK
         finally:
             if notifier is not None:
@@ -253,62 +249,6 @@ class HostApp:
             for s, h in old.items():
                 loop.remove_signal_handler(s)
                 signal.signal(s, h)
-
-    # -- start-up ----------------------------------------------------------------------------------
-    async def _startup(self) -> bool:
-        """False when a signal asked to stop before the nodes and the pose were up."""
-        sup, io = self.sup, self.io
-        cfg = self.cfg
-        deadline = self.now() + cfg.supervision.startup_timeout_s
-        pose_deadline = self.now() + cfg.startup_pose_timeout_s
-        last_start = -1e9
-        all_nodes = len(cfg.supervision.nodes) == 24
-        pending_nodes: list[int] = []
-        self.sched.start()
-        self.log_event(f"start-up: waiting for nodes {_ranges(cfg.supervision.nodes)} to be OPERATIONAL")
-        while True:
-            tick = await self._tick()
-            now = self.now()
-            sup.end_cycle(now, running=False)
-            self._drain_supervisor_events()
-            if self.flags.signal_name:
-                self.sched.done()
-                return False
-            missing = sup.missing_required()
-            if missing and now - last_start >= NMT_RETRY_S:
-                last_start = now
-                if all_nodes:
-                    io.nmt(NmtCommand.START, 0)
-                else:
-                    pending_nodes = list(missing)
-            if pending_nodes and io.nmt(NmtCommand.START, pending_nodes[0]):
-                pending_nodes.pop(0)
-            hold = np.where(np.isnan(sup.pressure_pa), self.cfg.controller.safe_kpa * 1e3, sup.pressure_pa)
-            if self.controller is not None:  # never a target outside the limits, not even a hold target
-                hold = np.clip(hold, self.controller.p_lo, self.controller.p_hi)
-            io.send_cycle(hold / 1e3, tick.cycle, self._host_us())
-            self.sched.done()
-            pose_ok = self.pose is None or self.pose.q is not None
-            if not missing and pose_ok and not np.isnan(sup.pressure_pa[sup.required]).any():
-                break
-            if missing and now > deadline:
-                states = ", ".join(f"VALVE_{n:02d}={state_name(sup.state[n - 1])}" for n in missing[:8])
-                raise StartupError(
-                    f"nodes not OPERATIONAL after {cfg.supervision.startup_timeout_s:g} s: {states}"
-                    f"{' ...' if len(missing) > 8 else ''} (bus {self.io.bus.channel_info})"
-                )
-            if not pose_ok and now > pose_deadline:
-                raise StartupError(
-                    f"no pose datagram on {self.pose.describe()} within "
-                    f"{cfg.startup_pose_timeout_s:g} s (bad datagrams: {self.pose.bad_datagrams}"
-                    f"{'; ' + self.pose.last_error if self.pose.last_error else ''})"
-                )
-        if self.pose is not None:
-            origin = self.arm.tip_position(np.clip(self.pose.q, self.arm.q_min, self.arm.q_max))
-            check_reachable(self.task, self.arm, origin)
-        self.startup_s = self.now()
-        self.log_event(f"start-up complete in {self.startup_s:.2f} s; running task {self.task.name!r}")
-        return True
 
     # -- run ---------------------------------------------------------------------------------------
     def _measurement(self) -> Measurement:
@@ -343,10 +283,10 @@ class HostApp:
         duration = self.task.duration_s if self.duration_s is None else self.duration_s
         cpu = self.cpu_clock
         while True:
-            tick = await self._tick()
-            self._tick_cycle = tick.cycle
+            tick = await self.tick()
+            self.tick_cycle = tick.cycle
             verdict = sup.end_cycle(self.now())
-            self._drain_supervisor_events()
+            self.drain_supervisor_events()
             if self.flags.signal_name:
                 return Stop(f"{self.flags.signal_name} received", None, EXIT_OK)
             if verdict.safe_stop:
@@ -374,9 +314,9 @@ class HostApp:
                 return Stop(f"controller fault: {exc}", EstopReason.HOST_FAULT, EXIT_SAFE_STOP)
             if cpu is not None:
                 self.step_ns.add(cpu() - t_step)
-            if self.cfg.supervision.policy == "hold-others" or self._suspect_pairs:
-                out.p_cmd = self._isolate_lost_pairs(out.p_cmd, tick.t_s)
-            io.send_cycle(out.p_cmd / 1e3, tick.cycle, self._host_us())
+            if self.cfg.supervision.policy == "hold-others" or self.isolation.suspect:
+                out.p_cmd = self.isolation.apply(out.p_cmd, tick.t_s, self.p_cmd_pa, sup, ctl)
+            io.send_cycle(out.p_cmd / 1e3, tick.cycle, self.host_us())
             compute_ns = self.sched.done()  # read-to-send: the time-critical part of the cycle
             refused = self._transmit_verdict(io.take_send_errors())
             if refused is not None:
@@ -429,7 +369,7 @@ class HostApp:
         # inertial torques (a vented pair 3 gave 30 kPa on pair 1). The monitor pauses then, and for
         # RESIDUAL_SETTLE_S after, rather than blame a sound node.
         now = self.now()
-        if (sup.lost & sup.required).any() or self._isolated or self._rejoining:
+        if (sup.lost & sup.required).any() or self.isolation.active:
             self._residual_quiet_until = now + RESIDUAL_SETTLE_S
         if now < self._residual_quiet_until:
             usable = np.zeros_like(usable)
@@ -442,7 +382,7 @@ class HostApp:
             causes = "; ".join(f.cause for f in found)
             return Stop(f"residual fault: {causes}", EstopReason.SUPERVISION, EXIT_SAFE_STOP)
         for f in found:
-            self._suspect_pairs.add(f.pair)
+            self.isolation.isolate_suspect(f.pair)
             lead, trail = f.nodes
             self.log_event(f"isolate   pair {f.pair}: VALVE_{lead:02d}/VALVE_{trail:02d} out of the loop, "
                            f"vented over {self.cfg.supervision.stop_ramp_s:g} s (residual policy isolate)")
@@ -451,53 +391,6 @@ class HostApp:
     def _log_residual(self, f: ResidualFault) -> None:
         self.log_event(f"residual  pair {f.pair}: {f.cause}; decided {f.onset_cycles} cycles after the "
                        f"residual exceeded the allowance")
-
-    def _isolate_lost_pairs(self, p_cmd: np.ndarray, t_s: float) -> np.ndarray:
-        """hold-others: the pair of a lost node leaves the control loop. Both its muscles keep their last
-        commands for ``node_vent_s`` (the lost muscle may hold that long before its watchdog vents it),
-        then ramp down to the safe pressure together; the pair rejoins once its nodes are back and
-        OPERATIONAL, blended from what it was sent to the controller's output over the controller's
-        ``ramp_s`` (like the start-up), its integrators held at zero while out of the loop."""
-        assert self.controller is not None
-        ctl, sup, sc = self.controller, self.sup, self.cfg.supervision
-        lost = sup.lost & sup.required
-        if not lost.any() and not self._isolated and not self._rejoining and not self._suspect_pairs:
-            return p_cmd  # the common case: every pair in the loop, nothing to hold or blend
-        lost_pairs = pair_mask(lost)[0::2]
-        last = np.where(np.isnan(self.p_cmd_pa), ctl.p_safe, self.p_cmd_pa)
-        for r in np.flatnonzero(lost_pairs):
-            if int(r) not in self._isolated:
-                self._rejoining.pop(int(r), None)
-                self._isolated[int(r)] = (t_s, last[2 * r:2 * r + 2].copy(), sc.node_vent_s)
-                self.log_event(f"isolate   pair {r}: VALVE_{2 * r + 1:02d}/VALVE_{2 * r + 2:02d} held "
-                               f"{sc.node_vent_s:g} s, then vented over {sc.stop_ramp_s:g} s")
-        for r in sorted(self._suspect_pairs - set(self._isolated)):  # reachable nodes: vented at once
-            self._rejoining.pop(r, None)
-            self._isolated[r] = (t_s, last[2 * r:2 * r + 2].copy(), 0.0)
-        for r in list(self._isolated):
-            k = slice(2 * r, 2 * r + 2)
-            if (r not in self._suspect_pairs and not lost_pairs[r]
-                    and (sup.state[k] == NodeState.OPERATIONAL).all()):
-                del self._isolated[r]
-                self._rejoining[r] = (t_s, self.p_cmd_pa[k].copy())
-                self.log_event(f"rejoin    pair {r}: both nodes OPERATIONAL again")
-        if not self._isolated and not self._rejoining:
-            return p_cmd
-        p = p_cmd.copy()
-        for r, (t0, p_last, vent_s) in self._isolated.items():
-            k = slice(2 * r, 2 * r + 2)
-            p[k] = balanced_targets(p_last, ctl.p_safe[k], np.ones(2, bool), t_s - t0, vent_s,
-                                    sc.stop_ramp_s, ctl.p_lo[k], ctl.p_hi[k])
-        ramp_s = self.cfg.controller.ramp_s
-        for r, (t0, p_from) in list(self._rejoining.items()):
-            k = slice(2 * r, 2 * r + 2)
-            s = 1.0 if ramp_s <= 0 else min(1.0, (t_s - t0) / ramp_s)
-            p[k] = np.clip(p_from + s * (p_cmd[k] - p_from), ctl.p_lo[k], ctl.p_hi[k])
-            if s >= 1.0:
-                del self._rejoining[r]
-        ctl.loops.reset_pairs(np.array(sorted(set(self._isolated) | set(self._rejoining)), int))
-        ctl.commanded(p)
-        return p
 
     def _restart_returned_node(self) -> None:
         """hold-others: a node heard again after a loss (SAFE by its own watchdog) or a reboot
@@ -528,9 +421,9 @@ class HostApp:
         duration = self.duration_s
         report_every = max(1, int(self.rate_hz))
         while True:
-            tick = await self._tick()
+            tick = await self.tick()
             self.sup.end_cycle(self.now(), running=False)
-            self._drain_supervisor_events()
+            self.drain_supervisor_events()
             self.sched.done()
             if tick.cycle % report_every == 0:
                 states = [state_name(s) for s in self.sup.state]
@@ -543,113 +436,6 @@ class HostApp:
                 return Stop(f"{self.flags.signal_name} received", None, EXIT_OK)
             if duration is not None and tick.t_s >= duration:
                 return Stop(f"listen-only for {duration:g} s", None, EXIT_OK)
-
-    # -- stop --------------------------------------------------------------------------------------
-    async def _safe_stop(self) -> None:
-        """Safe pressures, e-stop on faults, nodes to SAFE. Never raises (the logs must still flush)."""
-        stop = self.stop
-        assert stop is not None
-        self.log_event(f"stopping: {stop.cause}")
-        if self.listen_only:
-            return
-        io = self.io
-        safe = np.full(24, self.cfg.controller.safe_kpa)
-        if self.controller is not None:
-            safe = self.controller.safe_targets() / 1e3
-        try:
-            if stop.reason is not None and self.phase == "run" and (self.sup.lost & self.sup.required).any():
-                if self.sup.bus_fault():
-                    self.log_event(f"{self.sup.bus_fault_cause()}: e-stop at once, no balanced stop")
-                else:
-                    await self._balanced_stop()
-            io.take_send_errors()
-            if stop.reason is not None:
-                await io.estop_spaced(stop.reason)
-                self.log_event(self._sent_or_refused("HOST_ESTOP", f", reason {stop.reason.name}"))
-            safe_cycle = self.sched.next_cycle  # sent at once, ahead of that slot of the grid
-            io.send_cycle(safe, safe_cycle, self._host_us())
-            await io.nmt_spaced(NmtCommand.ENTER_SAFE, 0)
-            self.log_event(self._sent_or_refused(
-                "NMT ENTER_SAFE", f" to all nodes; safe targets {self.cfg.controller.safe_kpa:g} kPa"))
-            # Let the nodes answer for a few more cycles so the trace shows them entering SAFE.
-            t_end = self.now() + SAFE_ANSWER_S
-            while self.now() < t_end:
-                tick = await self._tick()
-                if tick.cycle > safe_cycle:
-                    io.send_sync(tick.cycle, self._host_us())
-                self.sched.done()
-            self._drain_supervisor_events()
-            self._confirm_stop()
-        except Exception as exc:  # the bus itself failed; nodes fall back on their watchdogs
-            self.log_event(
-                f"safe stop could not reach the bus: {type(exc).__name__}: {exc}; node watchdogs will vent"
-            )
-
-    def _confirm_stop(self) -> None:
-        """The nodes still heard that do not report SAFE (or FAULT) once the stop frames had time to act.
-
-        Why: CAN has no end-to-end acknowledgement of a broadcast -- the host cannot know whether its
-        HOST_ESTOP or ENTER_SAFE reached a node, only what the node's status says next. A node still
-        OPERATIONAL after ``SAFE_ANSWER_S`` missed both; the host says so (events.log, summary
-        ``stop_unconfirmed``), and the node's own watchdog is what vents it, 0.5 s after its last target.
-        """
-        sup = self.sup
-        pending = sup.required & ~sup.lost & np.isin(sup.state, (NodeState.PRE_OPERATIONAL,
-                                                                 NodeState.OPERATIONAL))
-        self.stop_unconfirmed = [int(k) + 1 for k in np.flatnonzero(pending)]
-        if self.stop_unconfirmed:
-            self.log_event(f"stop not confirmed by nodes {_ranges(tuple(self.stop_unconfirmed))}: still "
-                           f"{state_name(int(sup.state[pending][0]))} {SAFE_ANSWER_S * 1e3:g} ms after "
-                           "ENTER_SAFE -- the stop frames may not have reached them; their watchdogs vent "
-                           "them 0.5 s after their last valid target")
-
-    def _sent_or_refused(self, frame: str, detail: str) -> str:
-        """The log line of stop frame ``frame`` (``"HOST_ESTOP"``, ``"NMT ENTER_SAFE"``): ``frame + " sent"
-        + detail``, or -- the bus refused it -- that it may not have arrived and the nodes' watchdogs are
-        what vents them (``frame`` then goes to summary.json ``can.stop_frames_refused``)."""
-        if not self.io.take_send_errors():
-            return f"{frame} sent{detail}"
-        self.stop_frames_refused.append(frame)
-        return (f"{frame} NOT sent: the bus refused it ({self.io.last_send_error}); "
-                "it may not have reached the nodes, their watchdogs vent them")
-
-    async def _balanced_stop(self) -> None:
-        """Before the e-stop (which vents every node that hears it): hold each pair with a lost node at
-        its last commands for ``node_vent_s`` while every other pair ramps down together, then ramp the
-        held pairs down too (host.stop_sequence). The first frames go out in the cycle that decided the
-        stop, so the stop's reaction time is unchanged; the e-stop follows the ramp.
-
-        Liveness keeps being judged every cycle: should most nodes fall silent meanwhile (the bus, not
-        a node, failing), the stop ends at once and the e-stop goes out (``sup.bus_fault``)."""
-        assert self.controller is not None
-        ctl, sup, io, sc = self.controller, self.sup, self.io, self.cfg.supervision
-        lost = sup.lost & sup.required
-        pairs = pair_mask(lost)
-        p_last = np.where(np.isnan(self.p_cmd_pa), ctl.p_safe, self.p_cmd_pa)
-        duration = stop_duration_s(bool(lost.any()), sc.node_vent_s, sc.stop_ramp_s)
-        first = self._tick_cycle
-        self.stop_sequence = {"first_cycle": first, "lost_nodes": [int(k) + 1 for k in np.flatnonzero(lost)],
-                              "held_pairs": [int(r) for r in np.flatnonzero(pairs[0::2])],
-                              "node_vent_s": sc.node_vent_s, "ramp_s": sc.stop_ramp_s, "duration_s": duration}
-        self.log_event(f"balanced stop: pairs {self.stop_sequence['held_pairs']} held {sc.node_vent_s:g} s, "
-                       f"every pair vented over {sc.stop_ramp_s:g} s, e-stop after {duration:g} s")
-        t0 = self.now()
-        cycle = first
-        while True:
-            t = self.now() - t0
-            p = balanced_targets(p_last, ctl.p_safe, pairs, t, sc.node_vent_s, sc.stop_ramp_s, ctl.p_lo,
-                                 ctl.p_hi)
-            io.send_cycle(p / 1e3, cycle, self._host_us())
-            self.sched.done()
-            if t >= duration:
-                break
-            cycle = (await self._tick()).cycle
-            sup.end_cycle(self.now(), running=False, latch=True)
-            self._drain_supervisor_events()
-            if sup.bus_fault():
-                self.stop_sequence["aborted_after_s"] = round(t, 4)
-                self.log_event(f"{sup.bus_fault_cause()}: balanced stop ended after {t:.3f} s, e-stop now")
-                break
 
     def _close(self) -> None:
         for closer in (self.state_log, self.recording, self.trace):
@@ -667,16 +453,7 @@ class HostApp:
             self._events_fh.close()
             self._events_fh = None
 
-    def _node_faults(self) -> dict[str, Any]:
-        """The supervisor's node-health report plus the residual monitor's findings, so the result line
-        and ``degraded`` name a sensor the model caught as they name a lost node."""
-        report = node_fault_report(self.sup)
-        if self.residuals is not None:
-            found = [f"residual {f.cause}" for f in self.residuals.faults]
-            report["degraded"] = [*report["degraded"], *found]
-        return report
-
-    def _host_us(self) -> int:
+    def host_us(self) -> int:
         return int(self.now() * 1e6)
 
     def loop_rate_hz(self) -> float | None:
@@ -685,60 +462,5 @@ class HostApp:
         return round((self.run_cycles - 1) / span, 3) if self.run_cycles > 1 and span > 0 else None
 
     def summary(self) -> dict[str, Any]:
-        stop = self.stop
-        return {
-            "task": self.task.name,
-            "task_file": self.task.source,
-            "arm": self.arm.morph.name,
-            "rate_hz": self.rate_hz,
-            "controller": {"mode": self.controller.cfg.mode, "feedforward": self.controller.cfg.feedforward,
-                           "gravity": self.controller.cfg.gravity} if self.controller else None,
-            "listen_only": self.listen_only,
-            "exit_code": stop.exit_code if stop else None,
-            "stop_cause": stop.cause if stop else None,
-            "estop_reason": stop.reason.name if stop and stop.reason is not None else None,
-            "stop_at_s": self.stop_at_s,
-            "stop_cycle": self._tick_cycle if stop else None,
-            "startup_s": self.startup_s,
-            "timing": {
-                **self.sched.stats.summary(),
-                "loop_rate_hz": self.loop_rate_hz(),
-                "controller_step_us_p50": self.step_ns.percentile(50) / 1e3 if self.step_ns.count else None,
-                "controller_step_us_p99": self.step_ns.percentile(99) / 1e3 if self.step_ns.count else None,
-                "note": "compute_us = read-to-send of the cycle (CAN + pose poll, supervision, step, send)",
-            },
-            "metrics": self.metrics.summary(),
-            "compliance_updates": self.controller.compliance_updates if self.controller else None,
-            "can": {
-                "frames_rx": self.io.frames_rx,
-                "frames_tx": self.io.frames_tx,
-                "rejected": self.io.rejected_by_reason(),
-                "foreign_host_frames": self.io.foreign_host_frames,
-                "own_echoes": self.io.own_echoes,
-                "send_refused": self.io.send_errors,  # frames the bus refused (send raised)
-                "stop_frames_refused": list(self.stop_frames_refused),  # e-stop / ENTER_SAFE not sent
-            },
-            "stop_unconfirmed": list(self.stop_unconfirmed),  # nodes not SAFE/FAULT after the stop frames
-            "pose": self.pose.stats() if self.pose is not None else None,
-            "nodes": self.sup.table(),
-            "node_faults": self._node_faults(),
-            "residuals": self.residuals.summary() if self.residuals is not None else {"enabled": False},
-            "events": self.flags.events[-200:],
-            "supervision": {"policy": self.cfg.supervision.policy, "nodes": list(self.cfg.supervision.nodes),
-                            "lost_after_cycles": self.cfg.supervision.lost_after_cycles},
-            "stop_sequence": self.stop_sequence,
-            "realtime": self._realtime_summary(),
-        }
-
-    def _realtime_summary(self) -> dict[str, Any] | None:
-        """What of [realtime] was requested and applied, the slack collector's work, and the attribution
-        of the slow cycles (host.realtime); None off real time."""
-        if self.rt_measures is None or self.probe is None:
-            return None
-        return {**self.rt_measures.record(),
-                "slack_gc": self.slack_gc.summary() if self.slack_gc is not None else None,
-                **self.probe.summary()}
-
-
-def _ranges(nodes: tuple[int, ...]) -> str:
-    return "01..24" if len(nodes) == 24 else ",".join(f"{n:02d}" for n in nodes)
+        """summary.json of this run (``host.run_summary``)."""
+        return host_summary(self)

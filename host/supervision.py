@@ -375,3 +375,8 @@ def state_name(v: int) -> str:
         return NodeState(v).name
     except ValueError:
         return f"UNKNOWN({v})"
+
+
+def node_ranges(nodes: tuple[int, ...]) -> str:
+    """Node numbers for a log line: ``01..24`` for all of them, else ``05,06,09``."""
+    return "01..24" if len(nodes) == 24 else ",".join(f"{n:02d}" for n in nodes)

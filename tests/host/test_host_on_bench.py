@@ -156,7 +156,7 @@ def test_lost_pose_stream_is_a_safe_stop(tmp_path: Path) -> None:
 
 
 def test_startup_times_out_naming_the_missing_nodes(tmp_path: Path) -> None:
-    from host.app import StartupError
+    from host.startup import StartupError
 
     cfg = HostConfig(supervision=SupervisionConfig(startup_timeout_s=1.0))
     with pytest.raises(StartupError, match="VALVE_03=never heard, VALVE_17=never heard"):

@@ -25,8 +25,8 @@ import pytest
 from bench.scenario import parse_scenario
 from bench.system import realtime_problem, run_system
 from dbc.protocol import load_protocol
-from host.app import SAFE_ANSWER_S
 from host.config import HostConfig
+from host.safe_stop import SAFE_ANSWER_S
 from host.tasks import parse_task
 from tools.cmd_demo import REALTIME_LOST_AFTER_CYCLES
 from umarm_errors import ConfigError, UmarmError
