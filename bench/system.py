@@ -54,11 +54,12 @@ from bench.scenario import HOST, Scenario, load_scenario
 from dbc.names import CONTROL_RATE_HZ
 from dbc.protocol import load_protocol
 from host.app import HostApp
+from host.build import build_host
 from host.can_io import open_bus
 from host.config import HostConfig
 from host.model.arm import ArmModel, load_arm
 from host.pose_source import PoseSource
-from host.rates import MAX_RATE_HZ
+from host.rates import check_duration_s, check_rate_hz
 from host.runlog.run_folder import RunFolder
 from host.runlog.summary import write_summary
 from host.tasks.spec import Task, load_task
@@ -269,10 +270,8 @@ def run_system(
     before anything runs. In real time the child process is stopped and joined, and its bus directory
     removed, on every exit path.
     """
-    if not (0.0 < rate_hz <= MAX_RATE_HZ):
-        raise UmarmError(f"control rate {rate_hz:g} Hz: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
-    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
-        raise UmarmError(f"duration {duration_s:g} s: expected a positive number of seconds")
+    check_rate_hz(rate_hz, "control rate {} Hz")  # before anything runs (build_host checks them again)
+    check_duration_s(duration_s, "duration {} s")
     if clock not in CLOCKS:
         raise UmarmError(f"clock {clock!r}: expected one of {', '.join(CLOCKS)}")
     arm_model = arm if isinstance(arm, ArmModel) else load_arm(str(arm))
@@ -292,9 +291,8 @@ def run_system(
             progress(app.run_cycles / app.rate_hz, total)
 
     def make_host(bus: Any, pose: PoseSource) -> HostApp:
-        return HostApp(arm_model, task_obj, cfg, bus, load_protocol(), pose, rate_hz, folder,
-                       duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals,
-                       cpu_clock=time.perf_counter_ns)
+        return build_host(arm_model, task_obj, cfg, bus, load_protocol(), pose, folder, rate_hz=rate_hz,
+                          duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals)
 
     run = (_run_virtual if clock == "virtual" else _run_realtime)(
         arm_model, sc, folder, make_host, linger_s, keep_transmissions)

@@ -42,12 +42,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.hil_case import run_case
-    from host.rates import MAX_RATE_HZ
+    from host.rates import check_rate_hz
     from tools.progress import ProgressBar
-    from umarm_errors import UmarmError
 
-    if args.rate_hz is not None and not 0 < args.rate_hz <= MAX_RATE_HZ:
-        raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
+    if args.rate_hz is not None:
+        check_rate_hz(args.rate_hz)
     bar = ProgressBar(f"umarm hil: {Path(args.scenario).stem}")
     try:
         result = run_case(args.scenario, args.out, clock=args.clock, seed=args.seed, task=args.task,

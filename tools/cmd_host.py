@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
-from host.rates import MAX_RATE_HZ
+from host.rates import MAX_RATE_HZ, check_duration_s, check_rate_hz
 from tools.argtypes import positive_float
 
 
@@ -46,6 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dbc.protocol import load_protocol
     from host.app import HostApp
+    from host.build import build_host
     from host.can_io import discard_queued, open_bus
     from host.config import load_host_config
     from host.model.arm import load_arm
@@ -56,17 +56,15 @@ def run(args: argparse.Namespace) -> int:
     from tools.result_lines import figure_lines, verdict
     from umarm_errors import UmarmError
 
-    if args.rate_hz is not None and not (0.0 < args.rate_hz <= MAX_RATE_HZ):
-        raise UmarmError(f"--rate-hz {args.rate_hz:g}: expected a rate in (0, {MAX_RATE_HZ:g}] Hz")
-    if args.duration is not None and args.duration <= 0:
-        raise UmarmError(f"--duration {args.duration:g}: expected a positive number of seconds")
+    if args.rate_hz is not None:
+        check_rate_hz(args.rate_hz)
+    check_duration_s(args.duration)
     if not args.listen_only:
         missing = [f"--{n}" for n in ("pose", "arm", "task") if getattr(args, n) is None]
         if missing:
             raise UmarmError(f"missing {', '.join(missing)} (only --listen-only runs without them)")
     cfg = load_host_config(args.config)
     proto = load_protocol(args.dbc)
-    rate_hz = proto.control_rate_hz if args.rate_hz is None else args.rate_hz
     arm = load_arm(args.arm or "baseline")
     task = (
         load_task(args.task)
@@ -85,23 +83,12 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         bus = open_bus(args.bus, proto.bitrate)
-        app = HostApp(
-            arm,
-            task,
-            cfg,
-            bus,
-            proto,
-            pose,
-            rate_hz,
-            folder,
-            listen_only=args.listen_only,
-            duration_s=args.duration,
-            cpu_clock=time.perf_counter_ns,
-            on_cycle=None if bar is None else progress,
-            realtime=True,  # the [realtime] measures and the worst-cycle table (host.realtime)
-        )
+        app = build_host(arm, task, cfg, bus, proto, pose, folder, rate_hz=args.rate_hz,
+                         duration_s=args.duration, listen_only=args.listen_only,
+                         on_cycle=None if bar is None else progress,
+                         realtime=True)  # the [realtime] measures and the worst-cycle table (host.realtime)
         print(f"umarm host: {'listening on' if args.listen_only else 'task ' + repr(task.name) + ' on'} "
-              f"{args.bus} at {rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
+              f"{args.bus} at {app.rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
         stale = discard_queued(bus)  # queued while the controller was built: older than the first cycle
         if stale:
             print(f"umarm host: discarded {stale} frames queued during start-up (older than the first cycle)",
