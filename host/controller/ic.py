@@ -75,11 +75,14 @@ def ic_step(
     p_min: np.ndarray,
     p_max: np.ndarray,
     cfg: IcConfig,
+    use_kernel: bool = True,
 ) -> IcResult:
     """One step of the leading pressures ``ref.u`` toward the compliance ``c_target`` (6,) with
     ``weights`` (6,), inside [p_min, p_max] (24,) Pa in muscle order; the rest (compliance vector, its
-    Jacobian, trailing map and offset, volumes) is read from ``ref``."""
-    k = compiled.kernels()
+    Jacobian, trailing map and offset, volumes) is read from ``ref``. The compiled kernel where numba
+    is, else (or with ``use_kernel`` False: the reference the kernel is tested against) the numpy body
+    below."""
+    k = compiled.kernels() if use_kernel else None
     u, c_vec, J_c, T_pairs = ref.u, ref.c_vec, ref.J_c, ref.T_pairs
     t_offset, volumes = ref.t_offset, ref.volumes
     if (k is not None and u.shape == t_offset.shape == (12,) and c_vec.shape == c_target.shape
@@ -92,20 +95,6 @@ def ic_step(
         )
         if ok:
             return IcResult(du=du, error=e, energy_grad=gE)
-    return ic_step_numpy(ref, c_target, weights, p_min, p_max, cfg)
-
-
-def ic_step_numpy(
-    ref: ReferenceState,
-    c_target: np.ndarray,
-    weights: np.ndarray,
-    p_min: np.ndarray,
-    p_max: np.ndarray,
-    cfg: IcConfig,
-) -> IcResult:
-    """:func:`ic_step` in numpy: the reference for the compiled kernel and its fallback."""
-    u, c_vec, J_c, T_pairs = ref.u, ref.c_vec, ref.J_c, ref.T_pairs
-    t_offset, volumes = ref.t_offset, ref.volumes
     inset = cfg.margin * (p_max - p_min)
     lo = p_min + inset
     span = (p_max - inset) - lo

@@ -75,9 +75,12 @@ def ik_step(
     cfg: IkConfig,
     q_neutral: np.ndarray,
     posture_weight: np.ndarray | None = None,
+    use_kernel: bool = True,
 ) -> IkResult:
-    """One step from ``state`` toward the tip target ``x_d`` (3,), inside [q_min, q_max]."""
-    k = compiled.kernels()
+    """One step from ``state`` toward the tip target ``x_d`` (3,), inside [q_min, q_max]: the compiled
+    kernel where numba is, else (or with ``use_kernel`` False: the reference the kernel is tested
+    against) the numpy body below."""
+    k = compiled.kernels() if use_kernel else None
     q, x, J = state.q, state.tip, state.J
     n = q.shape[0]
     if k is not None and q.ndim == 1 and J.shape == (3, n) and x.shape == x_d.shape == (3,):
@@ -89,20 +92,6 @@ def ik_step(
         )
         if ok:
             return IkResult(dq=dq, error=e)
-    return ik_step_numpy(state, x_d, q_min, q_max, cfg, q_neutral, posture_weight)
-
-
-def ik_step_numpy(
-    state: TipState,
-    x_d: np.ndarray,
-    q_min: np.ndarray,
-    q_max: np.ndarray,
-    cfg: IkConfig,
-    q_neutral: np.ndarray,
-    posture_weight: np.ndarray | None = None,
-) -> IkResult:
-    """:func:`ik_step` in numpy: the reference for the compiled kernel and its fallback."""
-    q, x, J = state.q, state.tip, state.J
     e = x_d - x
     # Weighted least norm: weight grows like the barrier's second derivative near a limit.
     rng = q_max - q_min

@@ -16,8 +16,8 @@ import pytest
 from host.controller import compiled
 from host.controller.config import ControllerConfig
 from host.controller.dual_loop import DualLoop
-from host.controller.ic import IcConfig, ic_step, ic_step_numpy
-from host.controller.ik import IkConfig, ik_step, ik_step_numpy
+from host.controller.ic import IcConfig, ic_step
+from host.controller.ik import IkConfig, ik_step
 from host.controller.pid import PidGains, VectorPid
 from host.controller.reference_model import evaluate_reference
 from host.model.arm import LEADING_MUSCLES, load_arm
@@ -56,7 +56,7 @@ def test_ik_step_equals_numpy(posture: bool) -> None:
         w = rng.uniform(0.0, 5.0, 12) if posture else None
         q_n = rng.uniform(0.2 * ARM.q_min, 0.2 * ARM.q_max)
         a = ik_step(ref, x_d, ARM.q_min, ARM.q_max, cfg, q_n, w)
-        b = ik_step_numpy(ref, x_d, ARM.q_min, ARM.q_max, cfg, q_n, w)
+        b = ik_step(ref, x_d, ARM.q_min, ARM.q_max, cfg, q_n, w, use_kernel=False)
         close(a.dq, b.dq, "dq")
         close(a.error, b.error, "error")
 
@@ -72,7 +72,7 @@ def test_ic_step_equals_numpy(max_step: float) -> None:
         w[rng.integers(0, 6)] = 0.0
         assert np.array_equal(ref.u, u)
         a = ic_step(ref, vec(C_d), w, lo, hi, cfg)
-        b = ic_step_numpy(ref, vec(C_d), w, lo, hi, cfg)
+        b = ic_step(ref, vec(C_d), w, lo, hi, cfg, use_kernel=False)
         close(a.du, b.du, "du")
         close(a.error, b.error, "error")
         close(a.energy_grad, b.energy_grad, "energy_grad")
