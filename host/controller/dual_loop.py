@@ -64,12 +64,26 @@ class DualLoop:
         ff_minus: np.ndarray,
         dt: float,
         integrate: bool = True,
+        use_kernel: bool = True,
     ) -> PairCommand:
-        k = compiled.kernels()
+        """One cycle of both loops: the compiled kernel where numba is, else (or with ``use_kernel``
+        False: the reference the kernel is tested against) each PID by its own step, below."""
+        k = compiled.kernels() if use_kernel else None
         n = self.p_min_plus.shape[0]
         if k is not None and all(a.shape == (n,) for a in (q_d, q, e_d, e, volume_pair, ff_plus, ff_minus)):
             return self._step_compiled(k, q_d, q, e_d, e, volume_pair, ff_plus, ff_minus, dt, integrate)
-        return self.step_numpy(q_d, q, e_d, e, volume_pair, ff_plus, ff_minus, dt, integrate)
+        d = self.angle.step(q_d - q, q, dt, integrate)
+        e_norm = e / volume_pair
+        c = self.energy.step(e_d / volume_pair - e_norm, e_norm, dt, integrate)
+        a = ff_plus + d
+        b = ff_minus - d
+        c_lo = np.maximum(self.p_min_plus - a, self.p_min_minus - b)
+        c_hi = np.minimum(self.p_max_plus - a, self.p_max_minus - b)
+        c_fit = np.clip(c, c_lo, c_hi)
+        c = np.where(c_lo <= c_hi, c_fit, c)
+        p_plus = np.clip(a + c, self.p_min_plus, self.p_max_plus)
+        p_minus = np.clip(b + c, self.p_min_minus, self.p_max_minus)
+        return PairCommand(p_plus, p_minus, d, c)
 
     def _step_compiled(self, k, q_d, q, e_d, e, volume_pair, ff_plus, ff_minus, dt, integrate) -> PairCommand:
         """:meth:`step` as one compiled call (host.controller.kernels.dual_loop_step): both PIDs and the
@@ -93,28 +107,3 @@ class DualLoop:
                 pid.integral = integral
         return PairCommand(p_plus, p_minus, d, c)
 
-    def step_numpy(
-        self,
-        q_d: np.ndarray,
-        q: np.ndarray,
-        e_d: np.ndarray,
-        e: np.ndarray,
-        volume_pair: np.ndarray,
-        ff_plus: np.ndarray,
-        ff_minus: np.ndarray,
-        dt: float,
-        integrate: bool = True,
-    ) -> PairCommand:
-        """:meth:`step` in numpy (each PID by its own step): the reference and the fallback."""
-        d = self.angle.step(q_d - q, q, dt, integrate)
-        e_norm = e / volume_pair
-        c = self.energy.step(e_d / volume_pair - e_norm, e_norm, dt, integrate)
-        a = ff_plus + d
-        b = ff_minus - d
-        c_lo = np.maximum(self.p_min_plus - a, self.p_min_minus - b)
-        c_hi = np.minimum(self.p_max_plus - a, self.p_max_minus - b)
-        c_fit = np.clip(c, c_lo, c_hi)
-        c = np.where(c_lo <= c_hi, c_fit, c)
-        p_plus = np.clip(a + c, self.p_min_plus, self.p_max_plus)
-        p_minus = np.clip(b + c, self.p_min_minus, self.p_max_minus)
-        return PairCommand(p_plus, p_minus, d, c)

@@ -94,7 +94,7 @@ def test_pid_and_dual_loop_evolve_as_numpy() -> None:
         vp = rng.uniform(1e-4, 2e-4, 12)
         ff_p, ff_m = rng.uniform(0, 400e3, 12), rng.uniform(0, 400e3, 12)
         a = fast.step(q_d, q, e_d, e, vp, ff_p, ff_m, 1 / 150, integrate)
-        b = slow.step_numpy(q_d, q, e_d, e, vp, ff_p, ff_m, 1 / 150, integrate)
+        b = slow.step(q_d, q, e_d, e, vp, ff_p, ff_m, 1 / 150, integrate, use_kernel=False)
         for f in ("p_plus", "p_minus", "differential", "common"):
             close(getattr(a, f), getattr(b, f), f)
         err = rng.normal(0, 1, 12)
