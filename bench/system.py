@@ -292,7 +292,8 @@ def run_system(
 
     def make_host(bus: Any, pose: PoseSource) -> HostApp:
         return build_host(arm_model, task_obj, cfg, bus, load_protocol(), pose, folder, rate_hz=rate_hz,
-                          duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals)
+                          duration_s=duration_s, on_cycle=on_cycle, install_signals=install_signals,
+                          cpu_clock=time.perf_counter_ns)
 
     run = (_run_virtual if clock == "virtual" else _run_realtime)(
         arm_model, sc, folder, make_host, linger_s, keep_transmissions)

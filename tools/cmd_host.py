@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from host.rates import MAX_RATE_HZ, check_duration_s, check_rate_hz
 from tools.argtypes import positive_float
@@ -85,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         bus = open_bus(args.bus, proto.bitrate)
         app = build_host(arm, task, cfg, bus, proto, pose, folder, rate_hz=args.rate_hz,
                          duration_s=args.duration, listen_only=args.listen_only,
-                         on_cycle=None if bar is None else progress,
+                         on_cycle=None if bar is None else progress, cpu_clock=time.perf_counter_ns,
                          realtime=True)  # the [realtime] measures and the worst-cycle table (host.realtime)
         print(f"umarm host: {'listening on' if args.listen_only else 'task ' + repr(task.name) + ' on'} "
               f"{args.bus} at {app.rate_hz:g} Hz; run folder {folder.root}", file=sys.stderr, flush=True)
