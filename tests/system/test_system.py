@@ -185,8 +185,12 @@ def test_both_traces_read_in_order_on_one_clock(tmp_path: Path, clock: str) -> N
             assert len(syncs) >= 200  # 1.5 s at 150 Hz
         if name == "host" and len(syncs) >= 2:  # a real-time run on a loaded machine may stop early
             # one clock: the time between two SYNCs is their cycle difference on the 150 Hz grid, give or
-            # take how late the host woke (the trace's host time stamps every send)
-            late_s = run.summary["timing"]["lateness_us_max"] / 1e6
+            # take how late the host woke plus the cycle's work before the SYNC went out -- the trace
+            # stamps every frame after its send, and SYNC is the cycle's last (read-to-send, compute_us;
+            # 0 in virtual time). A fresh clone's loaded .ci/run saw 6.6 ms off the grid with the wake
+            # 3.4 ms late and a 6.2 ms read-to-send.
+            timing = run.summary["timing"]
+            late_s = (timing["lateness_us_max"] + timing["compute_us_max"]) / 1e6
             grid_s = (cycles[-1] - cycles[0]) / rate
             assert abs((syncs[-1].timestamp - syncs[0].timestamp) - grid_s) <= late_s + 2e-3
     # both traces cover the same run, not two clocks' worth of time apart: the host's from its first
