@@ -288,10 +288,11 @@ class Commissioning:
             if flags:
                 r.problems.append(f"fault flags {r.fault_flags} at power-on")
             if n in doubled:
-                who = (" or ".join(f"{s:02d}" for s in silent) + " (silent)") if silent else "another node"
+                who = ("node " + " or ".join(f"{s:02d}" for s in silent) + " (silent)") if silent else (
+                    "another node")
                 r.problems.append(f"ID {n:02d} answered by two nodes ({r.heartbeats} heartbeats in "
                                   f"{self.cfg.listen_s:g} s, {int(rec.e2e_errors[i])} alive-counter/CRC "
-                                  f"errors): node {who} set to ID {n:02d}?")
+                                  f"errors): {who} set to ID {n:02d}?")
             elif rec.e2e_errors[i]:
                 r.problems.append(f"{int(rec.e2e_errors[i])} E2E errors (CRC/counter) while listening: "
                                   "two nodes with one ID, or a bad cable?")
