@@ -63,12 +63,33 @@ def run(interface: str, channel: str, seconds: float, pressure_kpa: float = 100.
                         status_times.setdefault(frame.node, []).append(time.monotonic() - t0)
                 msg = bus.recv(timeout=0.0)
     finally:
+        kernel_drops = _socket_drops(bus)
         bus.shutdown()
     gaps = {nn: max((b - a for a, b in itertools.pairwise(ts)), default=0.0)
             for nn, ts in status_times.items()}
-    return {"cycles": k, "received": rx.received, "echoes": echoes, "accepted": rx.accepted,
+    return {"cycles": k, "received": rx.received, "kernel_drops": kernel_drops, "echoes": echoes,
+            "accepted": rx.accepted,
             "rejected": rx.rejected_by_reason(), "states": {str(n): s for n, s in sorted(states.items())},
             "pressure_kpa": {str(n): p for n, p in sorted(pressure.items())},
             "status_count": {str(n): c for n, c in sorted(status_count.items())},
             "max_status_gap_s": {str(n): g for n, g in sorted(gaps.items())},
             "first_all_operational_s": first_all_operational}
+
+
+def _socket_drops(bus: object) -> int | None:
+    """Datagrams the kernel dropped at this bus's socket because its receive buffer was full (the
+    ``drops`` column of /proc/self/net/udp{,6} for the socket's inode); None where that cannot be read.
+    Why: udp_multicast loses what a receiver that fell behind cannot buffer, and the count says so."""
+    import os
+
+    try:
+        inode = str(os.fstat(bus.fileno()).st_ino)  # type: ignore[attr-defined]
+        for table in ("/proc/self/net/udp", "/proc/self/net/udp6"):
+            with open(table, encoding="ascii") as fh:
+                for line in fh.readlines()[1:]:
+                    cols = line.split()
+                    if len(cols) > 12 and cols[9] == inode:
+                        return int(cols[-1])
+    except (OSError, ValueError, NotImplementedError):
+        return None
+    return None
