@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from host.model.kernels import mul_abt, pivot_row
+
 JIT = {"cache": True, "error_model": "numpy"}  # numpy semantics: x / 0 is inf/nan, never an exception
 
 
@@ -29,13 +31,7 @@ def _solve(A, b):  # pragma: no cover - compiled
     M = A.copy()
     x = b.copy()
     for c in range(n):
-        piv = c
-        best = abs(M[c, c])
-        for r in range(c + 1, n):
-            v = abs(M[r, c])
-            if v > best:
-                best = v
-                piv = r
+        piv, best = pivot_row(M, c)
         if best == 0.0:
             return x, False
         if piv != c:
@@ -61,6 +57,19 @@ def _solve(A, b):  # pragma: no cover - compiled
 
 
 @njit(**JIT)
+def _limit_step(d, max_step):  # pragma: no cover - compiled
+    """Scale d in place so that its largest entry is at most max_step in magnitude (the direction is
+    kept): the trust region of both the IK and the IC step."""
+    peak = 0.0
+    for i in range(d.shape[0]):
+        peak = max(peak, abs(d[i]))
+    if peak > max_step:
+        f = max_step / peak
+        for i in range(d.shape[0]):
+            d[i] *= f
+
+
+@njit(**JIT)
 def ik_step(q, x, J, x_d, q_min, q_max, gain, damping, max_step, margin, barrier_gain, posture_gain,
             q_neutral, posture_weight, use_posture):  # pragma: no cover - compiled
     """host.controller.ik.ik_step: (dq (12,), e (3,), ok)."""
@@ -75,12 +84,8 @@ def ik_step(q, x, J, x_d, q_min, q_max, gain, damping, max_step, margin, barrier
         for r in range(3):
             JW[r, i] = J[r, i] * w_inv
     A = np.empty((3, 3))
+    mul_abt(JW, J, A)
     for r in range(3):
-        for c in range(3):
-            t = 0.0
-            for i in range(n):
-                t += JW[r, i] * J[c, i]
-            A[r, c] = t
         A[r, r] += damping * damping
     # Jp = JW^T A^-1 (12, 3): solve A^T Y = JW for Y = Jp^T, three right-hand sides at once via columns
     Ainv = np.empty((3, 3))
@@ -114,14 +119,9 @@ def ik_step(q, x, J, x_d, q_min, q_max, gain, damping, max_step, margin, barrier
         for i in range(n):
             t += J[r, i] * z[i]
         Jz[r] = t
-    peak = 0.0
     for i in range(n):
         dq[i] += z[i] - (Jp[i, 0] * Jz[0] + Jp[i, 1] * Jz[1] + Jp[i, 2] * Jz[2])
-        peak = max(peak, abs(dq[i]))
-    if peak > max_step:
-        f = max_step / peak
-        for i in range(n):
-            dq[i] *= f
+    _limit_step(dq, max_step)
     out = np.empty(n)
     for i in range(n):
         qn = min(max(q[i] + dq[i], q_min[i] + margin), q_max[i] - margin)
@@ -222,12 +222,8 @@ def ic_step(u, c_vec, c_target, weights, J_c, T_pairs, t_offset, volumes, p_min,
         z[c] = -mu * gB[c] - energy_gain * gEh[c] / nrm
     G = np.empty((6, 6))
     Jz = np.empty(6)
+    mul_abt(Jh, Jh, G)
     for r in range(6):
-        for c in range(6):
-            t = 0.0
-            for i in range(n):
-                t += Jh[r, i] * Jh[c, i]
-            G[r, c] = t
         G[r, r] += 1e-9 + 1e-3 * damping * damping
         t = 0.0
         for i in range(n):
@@ -236,17 +232,12 @@ def ic_step(u, c_vec, c_target, weights, J_c, T_pairs, t_offset, volumes, p_min,
     y, ok = _solve(G, Jz)
     if not ok:
         return np.zeros(n), e, gE, False
-    peak = 0.0
     for c in range(n):
         t = 0.0
         for k in range(6):
             t += Jh[k, c] * y[k]
         d[c] += z[c] - t
-        peak = max(peak, abs(d[c]))
-    if peak > max_step:
-        f = max_step / peak
-        for c in range(n):
-            d[c] *= f
+    _limit_step(d, max_step)
     # ic._max_feasible: per U-joint step fraction over its two leading and two trailing pressures
     du = np.empty(n)
     for j in range(6):

@@ -41,6 +41,33 @@ def _vec_index(e):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def pivot_row(M, c):  # pragma: no cover - compiled
+    """(row, |pivot|): partial pivoting's row for column c, the one at or below c with the largest
+    |M[row, c]|; shared by the Gauss-Jordan inverse here and the controller's Gaussian solve, so both
+    pick the same pivot as LAPACK's LU would."""
+    piv = c
+    best = abs(M[c, c])
+    for r in range(c + 1, M.shape[0]):
+        v = abs(M[r, c])
+        if v > best:
+            best = v
+            piv = r
+    return piv, best
+
+
+@njit(cache=True, error_model="numpy")
+def mul_abt(A, B, out):  # pragma: no cover - compiled
+    """out = A B^T, each entry summed in index order (the order the numpy reference's BLAS call gives
+    to rounding); the Gram matrices J W J^T of the solves and J C_q J^T of the compliance."""
+    for r in range(A.shape[0]):
+        for c in range(B.shape[0]):
+            s = 0.0
+            for i in range(A.shape[1]):
+                s += A[r, i] * B[c, i]
+            out[r, c] = s
+
+
+@njit(cache=True, error_model="numpy")
 def _invert(A, out):  # pragma: no cover - compiled
     """out = A^-1 by Gauss-Jordan with partial pivoting; False on a zero pivot."""
     n = A.shape[0]
@@ -50,13 +77,7 @@ def _invert(A, out):  # pragma: no cover - compiled
             out[i, k] = 0.0
         out[i, i] = 1.0
     for c in range(n):
-        piv = c
-        best = abs(M[c, c])
-        for r in range(c + 1, n):
-            v = abs(M[r, c])
-            if v > best:
-                best = v
-                piv = r
+        piv, best = pivot_row(M, c)
         if best == 0.0:
             return False
         if piv != c:
@@ -82,11 +103,13 @@ def _invert(A, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _matmul4(A, B, out):  # pragma: no cover - compiled
-    for i in range(4):
-        for k in range(4):
+def mul_ab(A, B, out):  # pragma: no cover - compiled
+    """out = A B, each entry summed in index order: the 4x4 transforms of the product of exponentials
+    and J C_q of the compliance."""
+    for i in range(A.shape[0]):
+        for k in range(B.shape[1]):
             s = 0.0
-            for m in range(4):
+            for m in range(A.shape[1]):
                 s += A[i, m] * B[m, k]
             out[i, k] = s
 
@@ -115,8 +138,8 @@ def _chain(q, cst):  # pragma: no cover - compiled
         for c in range(4):
             Pe[0, r, c] = 1.0 if r == c else 0.0
     for j in range(6):
-        _matmul4(E[2 * j], E[2 * j + 1], U)
-        _matmul4(Pe[j], U, Pe[j + 1])
+        mul_ab(E[2 * j], E[2 * j + 1], U)
+        mul_ab(Pe[j], U, Pe[j + 1])
     Vk = V.copy()
     for j in range(6):
         c0 = cq[2 * j]
@@ -312,20 +335,10 @@ def model_pass(q, p_in, u, leading, gravity, cst):  # pragma: no cover - compile
     # ---- compliance (compliance.py) ----
     C_q = np.empty((12, 12))
     ok = _invert(K, C_q)
-    JC = np.zeros((3, 12))
-    for x in range(3):
-        for c in range(12):
-            s = 0.0
-            for m in range(12):
-                s += J[x, m] * C_q[m, c]
-            JC[x, c] = s
+    JC = np.empty((3, 12))
+    mul_ab(J, C_q, JC)
     C_raw = np.empty((3, 3))
-    for x in range(3):
-        for y in range(3):
-            s = 0.0
-            for m in range(12):
-                s += JC[x, m] * J[y, m]
-            C_raw[x, y] = s
+    mul_abt(JC, J, C_raw)
     C_x = np.empty((3, 3))
     for x in range(3):
         for y in range(3):

@@ -30,19 +30,9 @@ def _fast_thread_switching():
     sys.setswitchinterval(old)
 
 
-def host(*extra: str) -> list[str]:
-    return [
-        "host",
-        "--bus",
-        "virtual:cli-bad",
-        "--pose",
-        "udp://127.0.0.1:0",
-        "--arm",
-        "baseline",
-        "--task",
-        "figure8",
-        *extra,
-    ]
+def host(*extra: str, bus: str = "virtual:cli-bad", pose: str = "udp://127.0.0.1:0",
+         task: str = "figure8") -> list[str]:
+    return ["host", "--bus", bus, "--pose", pose, "--arm", "baseline", "--task", task, *extra]
 
 
 @pytest.mark.parametrize(
@@ -52,48 +42,9 @@ def host(*extra: str) -> list[str]:
         (host("--arm", "nosuch_arm"), "nosuch_arm"),
         (host("--task", "nosuch_task"), "task 'nosuch_task'"),
         (host("--rate-hz", "2000"), "--rate-hz 2000"),
-        (
-            [
-                "host",
-                "--bus",
-                "warp:drive",
-                "--pose",
-                "udp://127.0.0.1:0",
-                "--arm",
-                "baseline",
-                "--task",
-                "figure8",
-            ],
-            "unknown python-can interface 'warp'",
-        ),
-        (
-            [
-                "host",
-                "--bus",
-                "virtual:x",
-                "--pose",
-                "tcp://127.0.0.1:5",
-                "--arm",
-                "baseline",
-                "--task",
-                "figure8",
-            ],
-            "expected udp://ADDRESS:PORT",
-        ),
-        (
-            [
-                "host",
-                "--bus",
-                "virtual:x",
-                "--pose",
-                "udp://8.8.8.8:5",
-                "--arm",
-                "baseline",
-                "--task",
-                "figure8",
-            ],
-            "loopback or a private network",
-        ),
+        (host(bus="warp:drive"), "unknown python-can interface 'warp'"),
+        (host(pose="tcp://127.0.0.1:5"), "expected udp://ADDRESS:PORT"),
+        (host(pose="udp://8.8.8.8:5"), "loopback or a private network"),
         (["perf", "--iterations", "3"], "--iterations 3"),
         (host("--dbc", "/nonexistent/umarm.dbc"), "cannot read DBC"),
     ],
@@ -119,24 +70,7 @@ def test_bad_config_and_task_files(tmp_path, capsys) -> None:
     assert "controller.p_max_kpa = 100" in capsys.readouterr().err
     task = tmp_path / "task.toml"
     task.write_text("[trajectory]\nkind = 'hold'\nduration_s = 'long'\n")
-    assert (
-        main(
-            [
-                "host",
-                "--bus",
-                "virtual:x",
-                "--pose",
-                "udp://127.0.0.1:0",
-                "--arm",
-                "baseline",
-                "--task",
-                str(task),
-                "--out",
-                str(tmp_path / "r3"),
-            ]
-        )
-        == 2
-    )
+    assert main([*host(task=str(task)), "--out", str(tmp_path / "r3")]) == 2
     assert "trajectory.duration_s = 'long', expected a finite number" in capsys.readouterr().err
 
 

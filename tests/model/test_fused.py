@@ -86,29 +86,31 @@ def samples(arm: ArmModel, n: int = 8, seed: int = 16):
         yield q, p, u
 
 
+def check_against_reference(st, ref: dict, gravity: bool) -> None:
+    """Every field of the fused evaluation against the term-by-term model, the principal directions as
+    projectors w w^T (eigenvectors are defined up to sign)."""
+    for f in FIELDS:
+        close(getattr(st, f), ref[f], f)
+    V = st.principal_directions
+    w_ref, V_ref = np.linalg.eigh(ref["C_x"])
+    if np.min(np.diff(w_ref)) > 1e-9 * abs(w_ref[-1]):
+        for i in range(3):
+            close(np.outer(V[:, i], V[:, i]), np.outer(V_ref[:, i], V_ref[:, i]), "principal_directions")
+    assert st.gravity is gravity
+
+
 @pytest.mark.parametrize("gravity", [True, False])
 def test_evaluate_equals_the_term_by_term_model(arm: ArmModel, gravity: bool) -> None:
     for q, p, _u in samples(arm):
         st = arm.evaluate(q, p, gravity)
-        ref = reference_state(arm, q, p, None, gravity)
-        for f in FIELDS:
-            close(getattr(st, f), ref[f], f)
-        # eigenvectors are defined up to sign: compare the projectors w w^T
-        V = st.principal_directions
-        w_ref, V_ref = np.linalg.eigh(ref["C_x"])
-        if np.min(np.diff(w_ref)) > 1e-9 * abs(w_ref[-1]):
-            for i in range(3):
-                close(np.outer(V[:, i], V[:, i]), np.outer(V_ref[:, i], V_ref[:, i]), "principal_directions")
-        assert st.gravity is gravity
+        check_against_reference(st, reference_state(arm, q, p, None, gravity), gravity)
 
 
 @pytest.mark.parametrize("gravity", [True, False])
 def test_evaluate_leading_equals_the_term_by_term_model(arm: ArmModel, gravity: bool) -> None:
     for q, _p, u in samples(arm):
         st = arm.evaluate_leading(q, u, gravity)
-        ref = reference_state(arm, q, None, u, gravity)
-        for f in FIELDS:
-            close(getattr(st, f), ref[f], f)
+        check_against_reference(st, reference_state(arm, q, None, u, gravity), gravity)
         close(st.p[LEADING_MUSCLES], u, "leading pressures")
         close(st.p, arm.trailing_pressures(q, u, gravity), "trailing_pressures")
 
