@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from dbc.names import N_NODES, PRESSURE_MAX_KPA
-from umarm_config import is_finite_number, read_toml
+from umarm_config import Fields, read_toml
 from umarm_errors import ConfigError
 
 DEFAULT_PATH = Path(__file__).with_name("node_params.toml")
@@ -257,7 +257,7 @@ def _to_raw(cfg: NodeConfig) -> dict[str, Any]:
     raw: dict[str, Any] = {}
     for name in _SECTIONS:
         obj = getattr(cfg, name)
-        raw[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        raw[name] = {f.name: _as_toml(getattr(obj, f.name)) for f in fields(obj)}
     raw["variant"] = {
         v: {f.name: getattr(getattr(cfg, v), f.name) for f in fields(VariantParams)}
         for v in ("standard", "high_flow")
@@ -265,61 +265,43 @@ def _to_raw(cfg: NodeConfig) -> dict[str, Any]:
     return raw
 
 
-def _coerce(src: str, where: str, name: str, value: Any, default: Any) -> Any:
-    """Check one field's type against its default's type (ints accepted where floats are expected)."""
-    if isinstance(default, bool) or isinstance(value, bool):
-        raise ConfigError(f"{src}: [{where}] {name} = {value!r}: booleans are not accepted here")
-    if isinstance(default, float):
-        if not isinstance(value, int | float):
-            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a number")
-        if not is_finite_number(value):  # nan, inf, an integer beyond float's range
-            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a finite number")
-        return float(value)
-    if isinstance(default, int):
-        if not isinstance(value, int):
-            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected an integer")
-        return value
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a string")
-        return value
-    if isinstance(default, tuple):
-        if not isinstance(value, list | tuple) or not all(
-            isinstance(v, int) and not isinstance(v, bool) for v in value
-        ):
-            raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected a list of integers")
-        return tuple(value)
-    return value
+def _as_toml(value: Any) -> Any:
+    """A field's value as a TOML file holds it (a tuple is an array), so overrides read like a file."""
+    return list(value) if isinstance(value, tuple) else value
 
 
-def _section(src: str, where: str, cls: type, data: Any, template: Any | None = None) -> Any:
-    if not isinstance(data, dict):
-        raise ConfigError(f"{src}: [{where}] must be a table, got {data!r}")
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(f"{src}: [{where}] unknown field(s) {', '.join(unknown)}; expected {sorted(names)}")
-    base = template if template is not None else (cls() if cls is not VariantParams else None)
+def _section(src: str, where: str, cls: type, data: Any) -> Any:
+    """One ``[where]`` table as ``cls``, every field read through :class:`umarm_config.Fields` by the
+    type of its packaged default (a variant has no defaults: every field is required there)."""
+    f = Fields(data, src, where, sep=_SEP)  # not a table: 'file: where must be a table, got ...'
+    f.reject_unknown([x.name for x in fields(cls)])
+    base = cls() if cls is not VariantParams else None
     values: dict[str, Any] = {}
-    for f in fields(cls):
-        if f.name in data:
-            default = getattr(base, f.name) if base is not None else 0.0
-            values[f.name] = _coerce(src, where, f.name, data[f.name], default)
-        elif base is None:
-            raise ConfigError(f"{src}: [{where}] missing field {f.name}")
-    return cls(**values) if base is None else replace(base, **values)
+    for x in fields(cls):
+        default = getattr(base, x.name) if base is not None else None
+        if isinstance(default, bool):
+            values[x.name] = f.boolean(x.name, default)
+        elif isinstance(default, int):
+            values[x.name] = f.integer(x.name, default)
+        elif isinstance(default, str):
+            values[x.name] = f.string(x.name, default)
+        elif isinstance(default, tuple):
+            values[x.name] = tuple(f.integers(x.name, default))
+        else:  # a float, or a variant's field (all floats) that has no default
+            values[x.name] = f.number(x.name, default)
+    return cls(**values)
+
+
+_SEP = ": expected"  # node_params.toml's errors read 'file: section.field = value: expected ...'
 
 
 def _require(src: str, ok: bool, where: str, name: str, value: Any, expected: str) -> None:
     if not ok:
-        raise ConfigError(f"{src}: [{where}] {name} = {value!r}: expected {expected}")
+        raise Fields({}, src, where, sep=_SEP).fail(name, value, expected)
 
 
 def _from_raw(raw: dict[str, Any], src: str) -> NodeConfig:
-    known = {*_SECTIONS, "variant"}
-    unknown = sorted(set(raw) - known)
-    if unknown:
-        raise ConfigError(f"{src}: unknown section(s) {', '.join(unknown)}; expected {sorted(known)}")
+    Fields(raw, src, sep=_SEP).reject_unknown([*_SECTIONS, "variant"])
     parts = {name: _section(src, name, cls, raw.get(name, {})) for name, cls in _SECTIONS.items()}
     variants = raw.get("variant", {})
     if not isinstance(variants, dict) or set(variants) != {"standard", "high_flow"}:
@@ -417,11 +399,11 @@ def _validate_node_limits(cfg: NodeConfig, pairs: tuple[tuple[float, float], ...
                               f"(the bus target range)")
         if hi >= supply:
             raise ConfigError(f"{src}: {hi_name} = {hi} kPa {node}: expected < {cfg.source}: "
-                              f"[supply] pressure_kpa = {supply} kPa")
+                              f"supply.pressure_kpa = {supply} kPa")
         if lim.overpressure_kpa <= hi:
-            raise ConfigError(f"{cfg.source}: [limits] overpressure_kpa = {lim.overpressure_kpa} kPa: "
+            raise ConfigError(f"{cfg.source}: limits.overpressure_kpa = {lim.overpressure_kpa} kPa: "
                               f"expected above {src}: {hi_name} = {hi} kPa {node} (the node's "
                               f"overpressure trip must stay above the arm's maximum pressure)")
         if not lo <= safe <= hi:
-            raise ConfigError(f"{cfg.source}: [watchdog] safe_pressure_kpa = {safe} kPa: expected within "
+            raise ConfigError(f"{cfg.source}: watchdog.safe_pressure_kpa = {safe} kPa: expected within "
                               f"{src}: {lo_name} .. {hi_name} = [{lo}, {hi}] kPa {node}")

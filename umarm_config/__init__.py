@@ -162,6 +162,17 @@ class Fields:
             raise self.fail(key, value, "true or false")
         return value
 
+    def integers(self, key: str, default: Sequence[int] | None = None) -> list[int]:
+        """An array of integers (node numbers, counts); a bool or a float entry is not one."""
+        if key not in self.table:
+            return [int(v) for v in self.default(key, default)]
+        value = self.table[key]
+        if not isinstance(value, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        ):
+            raise self.fail(key, value, "an array of integers")
+        return [int(v) for v in value]
+
     def vector(
         self,
         key: str,

@@ -29,15 +29,19 @@ def _write(tmp_path: Path, old: str, new: str) -> Path:
 
 
 @pytest.mark.parametrize(("old", "new", "expect"), [
-    ("regulator_hz = 1000.0", "regulator_hz = 500.0", ["[clock] regulator_hz = 500.0", ">= 1000 Hz"]),
-    ("safe_after_s = 0.5", "safe_after_s = 0.01", ["[watchdog] safe_after_s = 0.01", "hold_after_s"]),
-    ("max_kpa = 400.0", "max_kpa = 700.0", ["[limits] max_kpa = 700.0", "511.5"]),
-    ("max_kpa = 400.0", 'max_kpa = "high"', ["[limits] max_kpa = 'high'", "expected a number"]),
+    ("regulator_hz = 1000.0", "regulator_hz = 500.0", ["clock.regulator_hz = 500.0", ">= 1000 Hz"]),
+    ("safe_after_s = 0.5", "safe_after_s = 0.01", ["watchdog.safe_after_s = 0.01", "hold_after_s"]),
+    ("max_kpa = 400.0", "max_kpa = 700.0", ["limits.max_kpa = 700.0", "511.5"]),
+    ("max_kpa = 400.0", 'max_kpa = "high"', ["limits.max_kpa = 'high'", "expected a finite number"]),
     ("critical_ratio = 0.3", "critical_ratio = 1.2",
-     ["[variant.standard] critical_ratio = 1.2", "0 < b < 1"]),
-    ("adc_bits = 12", "adc_bits = 12\nadc_bist = 3", ["[sensor] unknown field(s) adc_bist"]),
-    ("high_flow = [1, 2, 3, 4, 5, 6, 7, 8]", "high_flow = [0, 30]", ["[nodes] high_flow", "1..24"]),
-    ("kp_per_kpa = 0.04 ", "#kp_per_kpa = 0.04 ", ["[variant.standard] missing field kp_per_kpa"]),
+     ["variant.standard.critical_ratio = 1.2", "0 < b < 1"]),
+    ("adc_bits = 12", "adc_bits = 12\nadc_bist = 3", ["unknown field 'sensor.adc_bist'"]),
+    ("high_flow = [1, 2, 3, 4, 5, 6, 7, 8]", "high_flow = [0, 30]", ["nodes.high_flow = [0, 30]", "1..24"]),
+    ("kp_per_kpa = 0.04 ", "#kp_per_kpa = 0.04 ", ["missing field 'variant.standard.kp_per_kpa'"]),
+    ("adc_bits = 12", "adc_bits = true", ["sensor.adc_bits = True: expected an integer"]),
+    ("high_flow = [1, 2, 3, 4, 5, 6, 7, 8]", "high_flow = [1, 2.5]",
+     ["nodes.high_flow = [1, 2.5]: expected an array of integers"]),
+    ("[sensor]", "[sensors]\nx = 1\n[sensor]", ["unknown field 'sensors', expected one of supply"]),
 ])
 def test_bad_values_are_named(tmp_path, old, new, expect):
     path = _write(tmp_path, old, new)
@@ -69,7 +73,7 @@ def test_cli_reports_a_bad_config_on_one_line(tmp_path, capsys):
     path = _write(tmp_path, "noise_kpa = 0.15", "noise_kpa = -1")
     assert main(["step-response", "--config", str(path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "[sensor] noise_kpa = -1" in err
+    assert "\n" not in err and "sensor.noise_kpa = -1" in err
 
 
 def test_a_dbc_without_a_node_message_fails_at_start(tmp_path):
