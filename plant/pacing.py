@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from dbc.table import CONTROL_RATE_HZ
 from umarm_errors import UmarmError
 
 
@@ -57,7 +58,8 @@ def run_lockstep(step: Callable[[], None], dt: float, n_steps: int,
     return PacingReport("lock-step", n_steps, n_steps * dt, wall, wall)
 
 
-def run_realtime(step: Callable[[], None], dt: float, duration_s: float, chunk_s: float = 1.0 / 150.0,
+def run_realtime(step: Callable[[], None], dt: float, duration_s: float,
+                 chunk_s: float = 1.0 / CONTROL_RATE_HZ,
                  speed: float = 1.0, on_chunk: Callable[[float], None] | None = None,
                  clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], None] = time.sleep) -> PacingReport:

@@ -26,11 +26,13 @@ def warm_up() -> bool:
     conftest.py does at the start of every pytest session, so no real-time test pays it inside its
     start-up budget). No clock is read here
     (host/ has one clock, tests/host/test_one_clock.py)."""
+    from dbc.table import CONTROL_RATE_HZ
     from host.controller.config import ControllerConfig
     from host.controller.core import Controller
     from host.model.arm import load_arm
     from host.tasks.spec import load_task
 
-    Controller(load_arm("baseline"), load_task("figure8"), ControllerConfig(), 150.0)  # warms in __init__
+    # warms in __init__
+    Controller(load_arm("baseline"), load_task("figure8"), ControllerConfig(), CONTROL_RATE_HZ)
     return kernels() is not None
 
