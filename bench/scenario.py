@@ -43,7 +43,7 @@ from typing import Any
 from bench.wire import STUFFING_MODES
 from dbc.names import N_NODES
 from plant.mismatch import PlantMismatch, parse_mismatch
-from umarm_config import Fields, is_finite_number, read_toml
+from umarm_config import Fields, read_toml
 from umarm_errors import ConfigError
 
 DIRECTIONS = ("both", "host_to_nodes", "nodes_to_host")
@@ -238,12 +238,9 @@ class _Checker:
                               f"{', '.join(sorted(allowed))}")
 
     def number(self, where: str, value: Any, kind: type = float) -> float | int:
-        if isinstance(value, bool) or not isinstance(value, int | float) or (kind is int and
-                                                                               not isinstance(value, int)):
-            raise self.fail(where, value, "an integer" if kind is int else "a number")
-        if not is_finite_number(value):
-            raise self.fail(where, value, "a finite number")
-        return kind(value)
+        """``value`` (found at ``where``) as a finite float or an integer, through Fields' own checks."""
+        f = Fields({where: value}, self.source, sep=": expected")
+        return f.integer(where) if kind is int else f.number(where)
 
     def param(self, where: str, value: Any, spec: Param) -> Any:
         if spec.kind is str:
