@@ -1,8 +1,8 @@
 """Campaign throughput: runs per minute of ``bench/campaigns/small.toml`` with 1 and with 2 workers.
 
-Run: ``python -m benchmarks.campaign_throughput [--campaign FILE] [--workers 1,2]``. Each worker count
-runs the whole campaign into a fresh folder (worker start-up included: it is part of a campaign's cost)
-and prints one JSON line: workers, points, wall seconds, runs per minute, the speed-up over the first
+Run: ``python -m benchmarks.campaign_throughput [--campaign FILE] [--count N] [--workers 1,2]``. Each
+worker count runs the whole campaign into a fresh folder (worker start-up included: it is part of a
+campaign's cost) and prints one JSON line: workers, points, wall seconds, runs per minute, the speed-up over the first
 worker count, whether the rows (less the wall-clock columns) equal the first run's, and the load average
 before and after. Figures only, no assertions: the machine is shared and its load is part of the figure.
 """
@@ -25,9 +25,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--campaign", default=str(Path(__file__).resolve().parents[1] / "bench" / "campaigns"
                                               / "small.toml"))
+    ap.add_argument("--count", type=int, default=None,
+                    help="replace the count of every {count = N} axis, as umarm campaign --count does "
+                         "(more points amortise the campaign's start-up, which no worker count shortens)")
     ap.add_argument("--workers", default="1,2", help="worker counts to run (default 1,2)")
     args = ap.parse_args()
-    campaign = load_campaign(args.campaign)
+    campaign = load_campaign(args.campaign, count=args.count)
     first: tuple[float, dict[str, dict]] | None = None
     with tempfile.TemporaryDirectory(prefix="campaign-throughput-") as tmp:
         for n in (int(w) for w in args.workers.split(",")):
