@@ -135,22 +135,19 @@ def _codec_timing(timed) -> dict[str, float]:
         sync.encode({"cycle": 1, "host_time_us": 1})
 
     rx = proto.receiver()
-    frames: list = []
-
-    def refill() -> None:
-        frames.clear()
-        for s in senders:
-            frames.append(s.encode({"pressure": 100.0, "valve_cmd": 0.0, "state": 2, "fault": 0}))
+    # Each round's 24 frames encoded ahead (their alive counters advance, as a node's do), so the timed
+    # part is the check and decode alone: subtracting a separately timed encode gave 0 on a noisy machine.
+    rounds = 200
+    frames = iter([[s.encode({"pressure": 100.0, "valve_cmd": 0.0, "state": 2, "fault": 0}) for s in senders]
+                   for _ in range(rounds)])
 
     def decode() -> None:
-        refill()
-        for m in frames:
+        for m in next(frames):
             rx.receive(m)
 
-    refill_us = timed(refill, 200)
     return {
         "can_encode_cycle_us_median": timed(encode, 500),
-        "can_decode_24_status_us_median": max(timed(decode, 200) - refill_us, 0.0),
+        "can_decode_24_status_us_median": timed(decode, rounds),
     }
 
 
