@@ -37,6 +37,14 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         signal.signal(s, _terminate)
 
 
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """The virtual-time cases' speed, when the session ran any."""
+    from hil_tests.lockstep import TALLY
+
+    if TALLY.cases and TALLY.wall_s > 0:
+        terminalreporter.write_line(TALLY.line())
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> Iterator[None]:
     """Remember each phase's outcome on the test item, so fixtures can tell a failed test at teardown."""

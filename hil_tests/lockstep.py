@@ -63,6 +63,24 @@ class Case:
         )
 
 
+@dataclass
+class SpeedTally:
+    """Simulated and wall seconds of every case the session ran (the suite's speed figure, issue 11:
+    printed at the end of the session by hil_tests/conftest.py; a figure, never an assertion)."""
+
+    cases: int = 0
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+
+    def line(self) -> str:
+        return (f"virtual-time HIL cases: {self.cases} runs, {self.sim_s:.1f} simulated s in "
+                f"{self.wall_s:.1f} wall s, {self.sim_s / self.wall_s:.2f}x real time (start-up, report and "
+                f"trace analysis included)")
+
+
+TALLY = SpeedTally()
+
+
 class CaseRunner:
     def __init__(self, base: Path) -> None:
         self.base = base
@@ -73,6 +91,9 @@ class CaseRunner:
         if again or key not in self._done:
             n = sum(1 for k in self._done if k[0] == name)
             res = run_case(SCENARIOS / f"{name}.toml", self.base / f"{name}-{n}", seed=seed)
+            TALLY.cases += 1
+            TALLY.sim_s += float(res.figures["sim_time_s"])
+            TALLY.wall_s += float(res.figures["wall_time_s"])
             case = Case(res, read_trace(res.run.trace))
             if again:
                 return case
