@@ -2,9 +2,10 @@
 
 Run: ``python -m benchmarks.campaign_throughput [--campaign FILE] [--count N] [--workers 1,2]``. Each
 worker count runs the whole campaign into a fresh folder (worker start-up included: it is part of a
-campaign's cost) and prints one JSON line: workers, points, wall seconds, runs per minute, the speed-up over the first
-worker count, whether the rows (less the wall-clock columns) equal the first run's, and the load average
-before and after. Figures only, no assertions: the machine is shared and its load is part of the figure.
+campaign's cost) and prints one JSON line: workers, points, wall seconds, runs per minute, the speed-up
+over the first worker count, whether the rows (less the wall-clock columns) equal the first run's, and
+the load average before and after. Figures only, no assertions: the machine is shared and its load is
+part of the figure.
 """
 
 from __future__ import annotations
