@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from host.model.kernels import mul_abt, pivot_row
+from host.model.kernels import mul_ab, pivot_row
 
 JIT = {"cache": True, "error_model": "numpy"}  # numpy semantics: x / 0 is inf/nan, never an exception
 
@@ -84,7 +84,7 @@ def ik_step(q, x, J, x_d, q_min, q_max, gain, damping, max_step, margin, barrier
         for r in range(3):
             JW[r, i] = J[r, i] * w_inv
     A = np.empty((3, 3))
-    mul_abt(JW, J, A)
+    mul_ab(JW, J.T, A)
     for r in range(3):
         A[r, r] += damping * damping
     # Jp = JW^T A^-1 (12, 3): solve A^T Y = JW for Y = Jp^T, three right-hand sides at once via columns
@@ -222,7 +222,7 @@ def ic_step(u, c_vec, c_target, weights, J_c, T_pairs, t_offset, volumes, p_min,
         z[c] = -mu * gB[c] - energy_gain * gEh[c] / nrm
     G = np.empty((6, 6))
     Jz = np.empty(6)
-    mul_abt(Jh, Jh, G)
+    mul_ab(Jh, Jh.T, G)
     for r in range(6):
         G[r, r] += 1e-9 + 1e-3 * damping * damping
         t = 0.0

@@ -56,18 +56,6 @@ def pivot_row(M, c):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def mul_abt(A, B, out):  # pragma: no cover - compiled
-    """out = A B^T, each entry summed in index order (the order the numpy reference's BLAS call gives
-    to rounding); the Gram matrices J W J^T of the solves and J C_q J^T of the compliance."""
-    for r in range(A.shape[0]):
-        for c in range(B.shape[0]):
-            s = 0.0
-            for i in range(A.shape[1]):
-                s += A[r, i] * B[c, i]
-            out[r, c] = s
-
-
-@njit(cache=True, error_model="numpy")
 def _invert(A, out):  # pragma: no cover - compiled
     """out = A^-1 by Gauss-Jordan with partial pivoting; False on a zero pivot."""
     n = A.shape[0]
@@ -116,7 +104,8 @@ def _matmul4(A, B, out):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def mul_ab(A, B, out):  # pragma: no cover - compiled
-    """out = A B, each entry summed in index order (J C_q of the compliance)."""
+    """out = A B, each entry summed in index order: J C_q of the compliance, and with ``B`` a transposed
+    view (``J.T``) the Gram matrices J W J^T of the solves and J C_q J^T of the compliance."""
     for i in range(A.shape[0]):
         for k in range(B.shape[1]):
             s = 0.0
@@ -349,7 +338,7 @@ def model_pass(q, p_in, u, leading, gravity, cst):  # pragma: no cover - compile
     JC = np.empty((3, 12))
     mul_ab(J, C_q, JC)
     C_raw = np.empty((3, 3))
-    mul_abt(JC, J, C_raw)
+    mul_ab(JC, J.T, C_raw)
     C_x = np.empty((3, 3))
     for x in range(3):
         for y in range(3):
