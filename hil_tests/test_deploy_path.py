@@ -40,6 +40,7 @@ from pathlib import Path
 import pytest
 
 from bench.system import realtime_problem
+from dbc.names import NmtCommand
 from hil_tests import checks
 from hil_tests.doc_commands import DEPLOY_MD, README_MD, marked_block, pose_url, substitute, umarm_command
 from hil_tests.harness import (
@@ -272,10 +273,13 @@ def test_deploy_commands_and_sample_config_on_a_real_bus(hil_transport: Transpor
     why = _show(after, "after the host stopped", how)
     assert _rows_in(after, "SAFE", "QUIET"), why
     assert after.host_line().startswith("no host (last SYNC cycle "), why
-    # The host sent its ENTER_SAFE (the bench received every frame it sent: check_frames) and the nodes
-    # obeyed it (SAFE above). A monitor that lost frames at its own socket (udp_multicast drops what a
-    # receiver that fell behind cannot buffer; it shows as alive-counter errors the host, which rejected
-    # nothing, did not see) may have lost that one frame too: measured, and said, not failed.
+    # The host sent its ENTER_SAFE (its own trace, asserted here; the bench received every frame it sent:
+    # check_frames) and the nodes obeyed it (SAFE above). A monitor that lost frames at its own socket
+    # (udp_multicast drops what a receiver that fell behind cannot buffer; it shows as alive-counter errors
+    # the host, which rejected nothing, did not see) may have lost that one frame: measured and said.
+    stop = [f for f in run.host_frames() if not f.rx and f.name == "HOST_NMT" and f.signals
+            and int(f.signals["command"]) == NmtCommand.ENTER_SAFE and int(f.signals["node_id"]) == 0]
+    assert stop, f"the host's trace holds no NMT ENTER_SAFE to all nodes; {run.describe()}"
     missed = sum(r.counter for r in after.rows.values())
     run.extra["monitor_counter_errors_after"] = missed
     run.write_metrics()
